@@ -1,0 +1,34 @@
+# make demo  : render the default scene into out/ (EXR + PNG previews)
+# make test  : run the test suite
+# make bench : run the benchmarks (ratios measured side by side in one run)
+# Each target creates and reuses .venv and installs the project into it, and
+# makes sure a libLLVM that Dr.Jit 1.5 can use is present (scripts/ensure-llvm).
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.relief-installed
+# Evaluated per recipe line, so a fresh machine installs libLLVM before use.
+LLVM    = DRJIT_LIBLLVM_PATH="$$(scripts/ensure-llvm)"
+
+.PHONY: demo test bench venv clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e .
+	touch $@
+
+demo: $(STAMP)
+	$(LLVM) $(VENV)/bin/relief demo -o out
+
+test: $(STAMP)
+	$(LLVM) $(PY) -m pytest -q $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	$(LLVM) $(PY) -m benchmarks
+
+clean:
+	rm -rf out $(VENV) *.egg-info

@@ -1,0 +1,44 @@
+"""``relief render SCENE -o out.exr``: path-trace with Mitsuba, write EXR + PNG preview."""
+from __future__ import annotations
+
+from .scene_args import add_scene_args, load_scene
+
+
+def add_parser(sub):
+    p = sub.add_parser("render", help="render a scene with Mitsuba into an EXR and a PNG preview")
+    add_scene_args(p)
+    p.add_argument("-o", "--output", default="out/render.exr", help="output .exr (a .png preview is written beside it)")
+    p.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's sampler)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=run)
+
+
+def render_with_progress(scene, spp=None, seed=0, passes=None, desc="render"):
+    """Render in passes of equal spp (one progress step each) and average them:
+    the estimate of one render with the total spp."""
+    import drjit as dr
+    import mitsuba as mi
+    import numpy as np
+    from tqdm import tqdm
+    sensor = scene.sensors()[0]
+    total = spp or sensor.sampler().sample_count()
+    passes = passes or max(1, min(8, total // 4))
+    while total % passes:
+        passes -= 1
+    acc = None
+    for i in tqdm(range(passes), desc=desc, unit="pass", leave=False):
+        img = mi.render(scene, spp=total // passes, seed=seed * 1_000_003 + i)
+        dr.eval(img)
+        acc = img if acc is None else acc + img
+    return np.array(acc / passes)
+
+
+def run(args):
+    from relief.imageio import write_image
+    if args.spp is not None and args.spp < 1:
+        from mitsuba_plugins import ReliefError
+        raise ReliefError(f"--spp: expected a positive integer, got {args.spp}")
+    scene = load_scene(args.scene, args.variant)
+    img = render_with_progress(scene, args.spp, args.seed)
+    for path in write_image(args.output, img):
+        print(path)

@@ -1,0 +1,129 @@
+"""Image files: EXR through OpenEXR (float32, exact), PNG previews through
+Pillow. Every write goes to a temporary file in the target folder and is then
+renamed, so no half-written file is ever left behind."""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+
+import numpy as np
+
+from mitsuba_plugins import ReliefError
+
+
+@contextlib.contextmanager
+def atomic_path(path: str, suffix: str | None = None):
+    """Yield a temporary path beside ``path``; rename it onto ``path`` on success."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    suffix = suffix if suffix is not None else os.path.splitext(path)[1]
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(tmp)
+        raise
+
+
+def _as_image(img) -> np.ndarray:
+    arr = np.asarray(img, dtype=np.float32)
+    if arr.ndim == 2:
+        arr = arr[..., None]
+    if arr.ndim != 3:
+        raise ReliefError(f"expected an (H, W) or (H, W, C) image, got shape {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def write_exr(path: str, img) -> None:
+    """Write a float32 EXR (RGB for 3 channels, Y for 1, else channels 0..C-1)."""
+    import OpenEXR
+    arr = _as_image(img)
+    c = arr.shape[2]
+    if c == 3:
+        channels = {"RGB": arr}
+    elif c == 4:
+        channels = {"RGBA": arr}
+    elif c == 1:
+        channels = {"Y": arr[..., 0]}
+    else:
+        channels = {str(i): np.ascontiguousarray(arr[..., i]) for i in range(c)}
+    with atomic_path(path) as tmp:
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                     channels).write(tmp)
+
+
+def read_exr(path: str) -> np.ndarray:
+    import OpenEXR
+    if not os.path.isfile(path):
+        raise ReliefError(f"{path}: no such file")
+    try:
+        ch = OpenEXR.File(path).channels()
+    except Exception as e:
+        raise ReliefError(f"{path}: cannot read as EXR: {e}") from e
+    for key in ("RGB", "RGBA", "Y"):
+        if key in ch:
+            arr = np.array(ch[key].pixels, dtype=np.float32)
+            return arr if arr.ndim == 3 else arr[..., None]
+    names = sorted(ch)
+    return np.stack([np.array(ch[n].pixels, dtype=np.float32) for n in names], axis=-1)
+
+
+def read_image(path: str) -> np.ndarray:
+    """Read an EXR (linear) or an 8-bit image (sRGB, returned linear) as float32 (H, W, C)."""
+    if str(path).lower().endswith(".exr"):
+        return read_exr(path)
+    from PIL import Image
+    if not os.path.isfile(path):
+        raise ReliefError(f"{path}: no such file")
+    try:
+        arr = np.asarray(Image.open(path).convert("RGB"), dtype=np.float32) / 255.0
+    except Exception as e:
+        raise ReliefError(f"{path}: cannot read image: {e}") from e
+    return srgb_to_linear(arr)
+
+
+def linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    # sRGB transfer function (IEC 61966-2-1)
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    return np.where(x <= 0.04045, x / 12.92, np.power((x + 0.055) / 1.055, 2.4))
+
+
+def to_png8(img, exposure: float = 0.0) -> np.ndarray:
+    arr = _as_image(img)
+    arr = np.nan_to_num(arr, nan=0.0, posinf=1.0, neginf=0.0) * (2.0 ** exposure)
+    if arr.shape[2] == 1:
+        arr = np.repeat(arr, 3, axis=2)
+    elif arr.shape[2] > 3:
+        arr = arr[..., :3]
+    return (linear_to_srgb(arr) * 255.0 + 0.5).astype(np.uint8)
+
+
+def write_png(path: str, img, exposure: float = 0.0) -> None:
+    """Tone-mapped preview: exposure, clamp, sRGB, 8 bit."""
+    from PIL import Image
+    with atomic_path(path) as tmp:
+        Image.fromarray(to_png8(img, exposure)).save(tmp, format="PNG")
+
+
+def write_image(path: str, img) -> list[str]:
+    """Write ``path`` (.exr, or .png) and, for an EXR, a PNG preview beside it.
+    Returns the paths written."""
+    path = os.fspath(path)
+    if path.lower().endswith(".png"):
+        write_png(path, img)
+        return [path]
+    if not path.lower().endswith(".exr"):
+        raise ReliefError(f"{path}: expected an output file ending in .exr or .png")
+    write_exr(path, img)
+    preview = os.path.splitext(path)[0] + ".png"
+    write_png(preview, img)
+    return [path, preview]

@@ -1,0 +1,29 @@
+"""Scene arguments shared by the subcommands: an XML file or a builder in ``scenes``."""
+from __future__ import annotations
+
+import os
+
+from mitsuba_plugins import ReliefError
+
+
+def add_scene_args(p, variant=True):
+    p.add_argument("scene", help="Mitsuba scene XML file, or the name of a builder in scenes/ (e.g. 'default')")
+    if variant:
+        p.add_argument("--variant", default=None,
+                       help="Mitsuba variant (default: $RELIEF_VARIANT or llvm_ad_rgb)")
+
+
+def load_scene(spec: str, variant: str | None = None, **params):
+    """Activate the variant, register relief's plugins and load the scene."""
+    import mitsuba as mi
+    import mitsuba_plugins
+    mitsuba_plugins.register(variant)
+    if spec.lower().endswith(".xml") or os.path.sep in spec:
+        if not os.path.isfile(spec):
+            raise ReliefError(f"{spec}: no such scene file")
+        try:
+            return mi.load_file(spec, **params)
+        except Exception as e:
+            raise ReliefError(f"{spec}: cannot load scene: {e}") from e
+    import scenes
+    return mi.load_dict(scenes.build(spec, **params))

@@ -1,0 +1,24 @@
+"""Scenes users start from, as Mitsuba dicts built in code (procedural
+textures instead of asset files). ``build(name, **params)`` returns the dict;
+``names()`` lists them. XML versions live beside this file."""
+from __future__ import annotations
+
+import importlib
+
+from mitsuba_plugins import ReliefError
+
+# name -> "module:function"
+_BUILDERS = {
+    "default": "scenes.default:scene",
+}
+
+
+def names() -> list[str]:
+    return sorted(_BUILDERS)
+
+
+def build(name: str, **params) -> dict:
+    if name not in _BUILDERS:
+        raise ReliefError(f"unknown scene {name!r}; expected an XML file or one of {names()}")
+    mod, fn = _BUILDERS[name].split(":")
+    return getattr(importlib.import_module(mod), fn)(**params)

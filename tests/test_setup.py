@@ -1,0 +1,79 @@
+"""Package set-up: variant handling, the libLLVM guard, image files, the CLI."""
+import os
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+import mitsuba_plugins
+from mitsuba_plugins import ReliefError
+from relief import imageio
+from relief.cli import main
+
+
+def test_register_is_idempotent_and_follows_variant_switches():
+    v0 = mitsuba_plugins.register()
+    assert mitsuba_plugins.register() == v0
+    for name in mitsuba_plugins.plugin_names():
+        assert name.startswith("relief_"), name
+    mi.set_variant("llvm_ad_mono")
+    assert mitsuba_plugins.register() == "llvm_ad_mono"
+    mitsuba_plugins.register(v0)
+    assert mi.variant() == v0
+
+
+def test_unknown_variant_is_a_clear_error():
+    with pytest.raises(ReliefError, match="unknown Mitsuba variant"):
+        mitsuba_plugins.register("llvm_rgb_nope")
+
+
+@pytest.mark.parametrize("version", [(15, 0, 7), (16, 0, 6)])
+def test_crashing_llvm_is_refused_with_the_fix(monkeypatch, version):
+    monkeypatch.setattr(dr.detail, "llvm_version", lambda: version)
+    with pytest.raises(ReliefError, match="libllvm19.*DRJIT_LIBLLVM_PATH"):
+        mitsuba_plugins.check_llvm()
+
+
+def test_loaded_llvm_is_usable():
+    assert dr.detail.llvm_version()[0] >= 17
+
+
+def test_exr_round_trip_is_exact_and_atomic(tmp_path):
+    img = np.random.default_rng(0).random((5, 7, 3)).astype(np.float32)
+    path = tmp_path / "a.exr"
+    written = imageio.write_image(str(path), img)
+    assert written == [str(path), str(tmp_path / "a.png")]
+    assert np.array_equal(imageio.read_exr(str(path)), img)
+    assert sorted(os.listdir(tmp_path)) == ["a.exr", "a.png"]   # no temporary left
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
+    import OpenEXR
+
+    class Boom:
+        def __init__(self, *a, **k):
+            pass
+
+        def write(self, path):
+            open(path, "wb").write(b"half")
+            raise OSError("disk full")
+    monkeypatch.setattr(OpenEXR, "File", Boom)
+    with pytest.raises(OSError):
+        imageio.write_exr(str(tmp_path / "b.exr"), np.zeros((2, 2, 3)))
+    assert os.listdir(tmp_path) == []
+
+
+def test_cli_render_writes_exr_and_preview(tmp_path):
+    out = tmp_path / "r.exr"
+    assert main(["render", "default", "-o", str(out), "--spp", "2"]) == 0
+    img = imageio.read_exr(str(out))
+    assert img.shape[2] == 3 and np.isfinite(img).all() and img.mean() > 0
+    assert (tmp_path / "r.png").exists()
+
+
+def test_cli_errors_name_the_input(tmp_path, capsys):
+    assert main(["render", str(tmp_path / "missing.xml"), "-o", str(tmp_path / "x.exr")]) == 2
+    assert "missing.xml" in capsys.readouterr().err
+    assert main(["render", "nosuchscene", "-o", str(tmp_path / "x.exr")]) == 2
+    assert "nosuchscene" in capsys.readouterr().err
