@@ -1,0 +1,28 @@
+"""Side-by-side timing helpers for the benchmarks."""
+from __future__ import annotations
+
+import time
+
+
+def best_of(fn, repeat: int = 5, warmup: int = 2) -> float:
+    """Best wall time of ``fn()`` over ``repeat`` runs after ``warmup`` runs (seconds)."""
+    for _ in range(warmup):
+        fn()
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def interleaved(fn_a, fn_b, repeat: int = 7, warmup: int = 2) -> tuple[float, float]:
+    """Best times of two functions measured alternately, so drift in machine load
+    hits both alike."""
+    for _ in range(warmup):
+        fn_a(); fn_b()
+    ta = tb = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter(); fn_a(); ta = min(ta, time.perf_counter() - t)
+        t = time.perf_counter(); fn_b(); tb = min(tb, time.perf_counter() - t)
+    return ta, tb
