@@ -1,0 +1,1 @@
+"""relief inverse package."""
