@@ -10,6 +10,9 @@ from mitsuba_plugins import ReliefError
 # name -> "module:function"
 _BUILDERS = {
     "default": "scenes.default:scene",
+    "diffuse_detail": "scenes.mapping:diffuse_detail",
+    "glossy_detail": "scenes.mapping:glossy_detail",
+    "light_map": "scenes.mapping:light_map",
 }
 
 
