@@ -7,7 +7,7 @@ import importlib
 import sys
 
 # Subcommand modules, in help order.
-_COMMANDS = ("render", "demo")
+_COMMANDS = ("render", "demo", "scene")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,23 @@
+"""Scene builders written as XML load back into the same scene (Mitsuba's own
+XML parser against its dict loader)."""
+import mitsuba as mi
+import numpy as np
+import pytest
+
+import scenes
+from scenes.export import export_xml
+
+
+@pytest.mark.parametrize("name", ["diffuse_detail", "light_map"])
+def test_xml_export_renders_like_the_dict(tmp_path, name):
+    d = scenes.build(name, res=(32, 24), spp=2)
+    files = export_xml(d, str(tmp_path / f"{name}.xml"))
+    assert all((tmp_path / f).exists() for f in files)
+    a = np.array(mi.render(mi.load_dict(scenes.build(name, res=(32, 24), spp=2)), seed=3))
+    b = np.array(mi.render(mi.load_file(str(tmp_path / f"{name}.xml")), seed=3))
+    assert np.abs(a - b).max() < 1e-5
+
+
+def test_every_builder_loads():
+    for name in scenes.names():
+        assert mi.load_dict(scenes.build(name)) is not None
