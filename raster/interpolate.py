@@ -1,0 +1,189 @@
+"""Perspective-correct attributes at the visible samples (deferred shading input).
+
+For a sample at grid position (X, Y) covered by triangle (p0, p1, p2), the
+perspective-correct barycentrics are those of the 3D point where the sample's
+view ray meets the triangle's plane: screen-space barycentrics divided by
+each vertex's w and renormalised (b_i = (e_i / w_i) / sum_j e_j / w_j) give
+exactly that point.  We compute them in world space from the ray
+(Moller-Trumbore), which also gives the distance along the ray; both use the
+*original* triangle, so clipped pieces interpolate like the whole.
+
+Attributes follow Mitsuba's mesh conventions (``Mesh::compute_surface_interaction``):
+geometric normal ``normalize((p1 - p0) x (p2 - p0))``, shading normal the
+normalized interpolated vertex normal (the geometric one for flat meshes),
+both negated by ``flip_normals``; uv interpolated; ``dp_du, dp_dv`` from the uv
+edges (a frame around the normal when the uv triangle is degenerate).
+
+Spheres and disks are refined analytically per sample: the exact ray-sphere
+hit (root nearest to the polygon's), its normal and Mitsuba's uv
+(phi/2pi, theta/pi); for disks uv = (r, phi/2pi).  Their depth, normals and
+uv therefore match Mitsuba's ray tracer, not the tessellation.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+
+from .scene import DISK, SPHERE
+
+
+@dataclass
+class GBuffer:
+    """Per-sample surface attributes (world space).
+
+    ========== ===============================================================
+    ``valid``  Bool: a triangle covers the sample
+    ``tri``    UInt32 triangle id; ``part``: UInt32 part id (SceneData tables)
+    ``o, d``   eye position and unit view direction of the sample's ray
+    ``t``      distance from the eye along ``d`` (inf where not valid)
+    ``p``      position; ``ng``: geometric normal; ``n``: shading normal
+    ``uv``     texture coordinates; ``dp_du``, ``dp_dv``: position derivatives
+    ``bary``   (b1, b2) perspective-correct barycentrics (b0 = 1 - b1 - b2)
+    ========== ===============================================================
+    """
+    valid: mi.Bool
+    tri: mi.UInt32
+    part: mi.UInt32
+    o: mi.Point3f
+    d: mi.Vector3f
+    t: mi.Float
+    p: mi.Point3f
+    ng: mi.Vector3f
+    n: mi.Vector3f
+    uv: mi.Point2f
+    dp_du: mi.Vector3f
+    dp_dv: mi.Vector3f
+    bary: mi.Point2f
+
+
+def _safe_normalize(v, fallback):
+    n2 = dr.squared_norm(v)
+    ok = (n2 > 0) & dr.isfinite(n2)
+    return dr.select(ok, v * dr.rsqrt(dr.select(ok, n2, 1.0)), fallback)
+
+
+def _coordinate_system(n):
+    # Duff et al. 2017, "Building an orthonormal basis, revisited" (Mitsuba's coordinate_system)
+    sign = dr.copysign(1.0, n.z)
+    a = -dr.rcp(sign + n.z)
+    b = n.x * n.y * a
+    return (mi.Vector3f(dr.fma(n.x * n.x * a, sign, 1.0), b * sign, -n.x * sign),
+            mi.Vector3f(b, dr.fma(n.y * n.y, a, sign), -n.y))
+
+
+def _xform(M, v, w):
+    """Row-major 4x4 (mi.Matrix4f) times (v, w)."""
+    return mi.Vector3f(*[M[i][0] * v[0] + M[i][1] * v[1] + M[i][2] * v[2] + M[i][3] * w for i in range(3)])
+
+
+def _xform_normal(Minv, v):
+    # normals transform by the inverse transpose: (M^-1)^T v
+    return mi.Vector3f(*[Minv[0][i] * v[0] + Minv[1][i] * v[1] + Minv[2][i] * v[2] for i in range(3)])
+
+
+def gbuffer(data, valid, tri, o, d, fallback_t=None) -> GBuffer:
+    """Attributes of triangle ``tri`` (UInt32 per sample, ``valid`` mask) along
+    rays (``o``, unit ``d``)."""
+    i0 = dr.gather(mi.UInt32, data.faces[0], tri, valid)
+    i1 = dr.gather(mi.UInt32, data.faces[1], tri, valid)
+    i2 = dr.gather(mi.UInt32, data.faces[2], tri, valid)
+    part = dr.gather(mi.UInt32, data.face_part, tri, valid)
+    P = data.positions
+    p0 = dr.gather(mi.Point3f, P, i0, valid)
+    p1 = dr.gather(mi.Point3f, P, i1, valid)
+    p2 = dr.gather(mi.Point3f, P, i2, valid)
+    e1, e2 = p1 - p0, p2 - p0
+    # Moller-Trumbore: barycentrics and distance of the ray/plane hit
+    pv = dr.cross(d, e2)
+    det = dr.dot(e1, pv)
+    ok = valid & (det != 0) & dr.isfinite(det)
+    inv = dr.rcp(dr.select(ok, det, 1.0))
+    tv = o - p0
+    b1 = dr.dot(tv, pv) * inv
+    qv = dr.cross(tv, e1)
+    b2 = dr.dot(d, qv) * inv
+    t = dr.dot(e2, qv) * inv
+    b1 = dr.select(ok, b1, 1.0 / 3.0)
+    b2 = dr.select(ok, b2, 1.0 / 3.0)
+    if fallback_t is not None:
+        t = dr.select(ok, t, fallback_t)
+    b0 = 1.0 - b1 - b2
+
+    flip = dr.gather(mi.Bool, data.part_flip, part, valid)
+    smooth = dr.gather(mi.Bool, data.part_smooth, part, valid)
+    kind = dr.gather(mi.UInt32, data.part_kind, part, valid)
+    up = mi.Vector3f(0, 0, 1)
+    ng = _safe_normalize(dr.cross(e1, e2), -d)
+    N = data.normals
+    ns = b0 * dr.gather(mi.Vector3f, N, i0, valid & smooth) + \
+        b1 * dr.gather(mi.Vector3f, N, i1, valid & smooth) + \
+        b2 * dr.gather(mi.Vector3f, N, i2, valid & smooth)
+    ns = dr.select(smooth, _safe_normalize(ns, ng), ng)
+    UV = data.uvs
+    uv0 = dr.gather(mi.Point2f, UV, i0, valid)
+    uv1 = dr.gather(mi.Point2f, UV, i1, valid)
+    uv2 = dr.gather(mi.Point2f, UV, i2, valid)
+    uv = b0 * uv0 + b1 * uv1 + b2 * uv2
+    du0, du1 = uv1 - uv0, uv2 - uv0
+    uvdet = du0.x * du1.y - du0.y * du1.x
+    uvok = (uvdet != 0) & dr.isfinite(uvdet)
+    uinv = dr.rcp(dr.select(uvok, uvdet, 1.0))
+    dp_du = (du1.y * e1 - du0.y * e2) * uinv
+    dp_dv = (-du1.x * e1 + du0.x * e2) * uinv
+    s_cs, t_cs = _coordinate_system(ng)
+    uvok &= dr.isfinite(dr.squared_norm(dp_du) + dr.squared_norm(dp_dv))
+    dp_du = dr.select(uvok, dp_du, s_cs)
+    dp_dv = dr.select(uvok, dp_dv, t_cs)
+    p = dr.fma(d, t, o)
+
+    # -- analytic refinement of spheres and disks --------------------------------
+    analytic = valid & (kind != 0)
+    if any(p.kind != 0 for p in data.parts):
+        M = dr.gather(mi.Matrix4f, data.part_to_object, part, analytic)
+        Mw = dr.gather(mi.Matrix4f, data.part_to_world, part, analytic)
+        ol = _xform(M, o, 1.0)
+        dl = _xform(M, d, 0.0)
+        is_sphere = analytic & (kind == SPHERE)
+        is_disk = analytic & (kind == DISK)
+        # |ol + s dl|^2 = 1 (object-space unit sphere; s is the world distance since d is unit)
+        A = dr.squared_norm(dl)
+        B = dr.dot(ol, dl)
+        Cc = dr.squared_norm(ol) - 1.0
+        disc = dr.maximum(B * B - A * Cc, 0.0)
+        sq = dr.sqrt(disc)
+        invA = dr.rcp(dr.select(A > 0, A, 1.0))
+        s1, s2 = (-B - sq) * invA, (-B + sq) * invA
+        s = dr.select(dr.abs(s1 - t) <= dr.abs(s2 - t), s1, s2)
+        s = dr.select(dr.isfinite(s), s, t)
+        t = dr.select(is_sphere, s, t)
+        p = dr.fma(d, t, o)
+        local = dr.select(is_sphere, dr.fma(dl, t, ol), _xform(M, p, 1.0))
+        # Mitsuba's sphere: phi = atan2(y, x) in [0, 2 pi), theta from +z.
+        phi = dr.atan2(local.y, local.x)
+        phi = dr.select(phi < 0, phi + 2 * math.pi, phi)
+        r_xy = dr.sqrt(dr.fma(local.x, local.x, local.y * local.y))
+        theta = dr.atan2(r_xy, local.z)
+        sph_n = _safe_normalize(_xform_normal(M, local), ns)
+        sp, cp = dr.sincos(phi)
+        sph_du = _xform(Mw, mi.Vector3f(-local.y, local.x, 0.0) * (2 * math.pi), 0.0)
+        sph_dv = _xform(Mw, mi.Vector3f(local.z * cp, local.z * sp, -dr.sin(theta)) * math.pi, 0.0)
+        disk_du = _xform(Mw, mi.Vector3f(cp, sp, 0.0), 0.0)
+        disk_dv = _xform(Mw, mi.Vector3f(-local.y, local.x, 0.0) * (2 * math.pi), 0.0)
+        uv = dr.select(is_sphere, mi.Point2f(phi * (0.5 / math.pi), theta * (1.0 / math.pi)), uv)
+        uv = dr.select(is_disk, mi.Point2f(r_xy, phi * (0.5 / math.pi)), uv)
+        ns = dr.select(is_sphere, sph_n, ns)
+        ng = dr.select(is_sphere, sph_n, ng)
+        disk_n = _safe_normalize(_xform_normal(M, mi.Vector3f(0, 0, 1)), ng)
+        ns = dr.select(is_disk, disk_n, ns)
+        ng = dr.select(is_disk, disk_n, ng)
+        dp_du = dr.select(is_sphere, sph_du, dr.select(is_disk, disk_du, dp_du))
+        dp_dv = dr.select(is_sphere, sph_dv, dr.select(is_disk, disk_dv, dp_dv))
+
+    ng = dr.select(flip, -ng, ng)
+    ns = dr.select(flip, -ns, ns)
+    t = dr.select(valid, t, dr.inf)
+    return GBuffer(valid=valid, tri=tri, part=part, o=o, d=d, t=t, p=p, ng=ng, n=ns, uv=uv,
+                   dp_du=dp_du, dp_dv=dp_dv, bary=mi.Point2f(b1, b2))

@@ -1,0 +1,325 @@
+"""Fragments from triangles: watertight, exact, vectorized; the depth test.
+
+Pipeline (every step one vectorized Dr.Jit pass, no loop over triangles,
+rows or pixels):
+
+1. corners to camera space, :func:`raster.clip.clip` (near/far planes, guard band);
+2. setup per triangle: project to the sample grid, snap to fixed point
+   (1/``SUBPIXEL`` of a sample), signed area, facing, culling, row range;
+3. rows: per-triangle row counts -> ``dr.cumsum`` offsets -> each row finds its
+   triangle by scattering triangle ids at the offsets and a running maximum
+   (``dr.prefix_reduce(Max)``); each row computes its exact span of covered
+   sample columns from the three edge functions;
+4. fragments: the same expansion from row spans to samples.
+
+Coverage is exact: snapped coordinates are integers, edge functions are
+evaluated in float64 where every product and sum of them is an exact integer
+(coordinates are bounded by the guard band: |x| < 2^23 subpixel units).  A
+sample on an edge belongs to the triangle only if the edge is a *top-left*
+edge (the tie rule of D3D/OpenGL: equivalent to nudging every sample by
+(-e, -e^2)), so of two triangles sharing an edge exactly one covers a sample
+on it, and a closed mesh covers every sample it projects onto exactly once
+per layer.
+
+Samples: a pixel holds ``n x n`` samples (``spp = n^2``) of a stratified grid
+at ((i + 0.5)/n, (j + 0.5)/n) inside the pixel; ``spp = 1`` is the pixel centre.
+Sample indices are pixel-major: ``sample = pixel * spp + j * n + i`` with
+``pixel = y * width + x``.
+
+Depth test: ``dr.scatter_reduce(Min)`` of UInt64 keys ``(float bits of camera
+z) << 32 | triangle id`` per sample (positive floats order like their bits),
+a float scatter-min being unreliable in Dr.Jit 1.5.  Depth is the camera-space
+z of the original triangle's plane at the sample, so the pieces of a clipped
+triangle agree with it exactly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+
+from mitsuba_plugins import ReliefError
+
+from . import clip as _clip
+
+SUBPIXEL = 256                # fixed-point steps per sample (8 bits, like GPUs)
+MAX_GRID = 16384              # largest sample-grid side (with clip.GUARD: |x| < 2^15 samples)
+EMPTY = 0xFFFFFFFFFFFFFFFF    # depth-buffer clear value: no fragment
+NO_TRIANGLE = 0xFFFFFFFF
+
+
+@dataclass
+class Target:
+    """The sample grid of a render: ``width x height`` pixels, ``n x n`` samples each."""
+    width: int
+    height: int
+    n: int = 1
+
+    @classmethod
+    def for_spp(cls, width: int, height: int, spp: int) -> "Target":
+        n = int(round(spp ** 0.5)) if isinstance(spp, (int,)) and spp >= 1 else 0
+        if n < 1 or n * n != spp:
+            raise ReliefError(f"raster: spp: expected a square number (1, 4, 9, 16, ...: an n x n "
+                              f"stratified grid per pixel), got {spp!r}")
+        t = cls(int(width), int(height), n)
+        if max(t.grid_w, t.grid_h) > MAX_GRID:
+            raise ReliefError(f"raster: {width}x{height} pixels at spp={spp} is a {t.grid_w}x{t.grid_h} "
+                              f"sample grid; at most {MAX_GRID} samples per side")
+        return t
+
+    @property
+    def spp(self) -> int:
+        return self.n * self.n
+
+    @property
+    def grid_w(self) -> int:
+        return self.width * self.n
+
+    @property
+    def grid_h(self) -> int:
+        return self.height * self.n
+
+    @property
+    def size(self) -> int:
+        return self.width * self.height * self.n * self.n
+
+    def sample_index(self, gx, gy):
+        """Pixel-major sample index of grid column ``gx``, row ``gy`` (UInt32)."""
+        n = self.n
+        if n == 1:
+            return gy * self.width + gx
+        px, py = gx // n, gy // n
+        return ((py * self.width + px) * n + (gy - py * n)) * n + (gx - px * n)
+
+    def sample_position(self, s):
+        """Grid position (centre of the sample, in samples) of sample index ``s``."""
+        n, spp = self.n, self.n * self.n
+        pixel = s // spp
+        k = s - pixel * spp
+        py = pixel // self.width
+        px = pixel - py * self.width
+        ky = k // n
+        kx = k - ky * n
+        return mi.Float(px * n + kx) + 0.5, mi.Float(py * n + ky) + 0.5
+
+
+@dataclass
+class Fragments:
+    """A fragment stream: one entry per (sample, triangle) covering it.
+
+    ============ ===================================================================
+    ``sample``   UInt32 sample index (see :class:`Target`)
+    ``tri``      UInt32 id of the triangle (as passed to :func:`fragments`)
+    ``depth``    Float camera-space z of the triangle at the sample
+    ``front``    Bool: the triangle faces the camera (its geometric normal, as
+                 wound, points towards the eye; ``flip`` inverts it per triangle)
+    ============ ===================================================================
+    """
+    sample: mi.UInt32
+    tri: mi.UInt32
+    depth: mi.Float
+    front: mi.Bool
+
+    def __len__(self):
+        return dr.width(self.sample)
+
+
+def _expand(counts: mi.UInt32):
+    """For ``counts[i]`` items per owner i: (owner of each item, its rank, total).
+
+    Offsets by an exclusive prefix sum; each owner with items writes its id at
+    its offset and a running maximum fills the gaps (ids grow with offsets)."""
+    n = dr.width(counts)
+    if n == 0:
+        return dr.zeros(mi.UInt32, 0), dr.zeros(mi.UInt32, 0), 0
+    off = dr.prefix_reduce(dr.ReduceOp.Add, counts)
+    dr.eval(off)
+    total = int(dr.gather(mi.UInt32, off, n - 1)[0] + dr.gather(mi.UInt32, counts, n - 1)[0])
+    if total == 0:
+        return dr.zeros(mi.UInt32, 0), dr.zeros(mi.UInt32, 0), 0
+    owner = dr.zeros(mi.UInt32, total)
+    dr.scatter(owner, dr.arange(mi.UInt32, n), off, counts > 0)
+    owner = dr.prefix_reduce(dr.ReduceOp.Max, owner, exclusive=False)
+    rank = dr.arange(mi.UInt32, total) - dr.gather(mi.UInt32, off, owner)
+    dr.eval(owner, rank)
+    return owner, rank, total
+
+
+def depth_planes(c0, c1, c2, camera, target: Target, c=None):
+    """Per triangle, 1/z = a * X + b * Y + e at grid position (X, Y) (samples),
+    from the camera-space corners of the (unclipped) triangle."""
+    c = c or camera.opaque()
+    # Direction through grid position (X, Y): D = (pX + q, rY + s, 1)  (camera.camera_direction)
+    sw = 1.0 / (camera.width * target.n)
+    sh = 1.0 / (camera.height * target.n)
+    p, q = sw / c["ax"], -c["cx"] / c["ax"]
+    r, s = sh / c["ay"], -c["cy"] / c["ay"]
+    nrm = dr.cross(c1 - c0, c2 - c0)
+    inv = dr.rcp(dr.dot(nrm, c0))
+    # Plane n.P = n.c0 with P = z D  =>  1/z = n.D / n.c0
+    return nrm[0] * p * inv, nrm[1] * r * inv, (nrm[0] * q + nrm[1] * s + nrm[2]) * inv
+
+
+def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=None,
+              planes=None, c=None) -> Fragments:
+    """Rasterize world-space triangles (corners ``v0, v1, v2``: mi.Point3f) for
+    ``camera`` on ``target``; returns every fragment (no depth test).
+
+    ============ ====================================================================
+    ``tri``      UInt32 id per triangle reported in the fragments (default: 0..T-1)
+    ``flip``     Bool per triangle: invert its facing (Mitsuba's flip_normals)
+    ``cull``     None, 'back' or 'front': drop triangles facing away from / towards
+                 the camera
+    ``planes``   precomputed :func:`depth_planes` (optional)
+    ============ ====================================================================
+    """
+    if cull not in (None, "back", "front"):
+        raise ReliefError(f"raster: cull: expected None, 'back' or 'front', got {cull!r}")
+    c = c or camera.opaque()
+    T = dr.width(v0[0])
+    if tri is None:
+        tri = dr.arange(mi.UInt32, T)
+    c0, c1, c2 = camera.to_camera(v0, c), camera.to_camera(v1, c), camera.to_camera(v2, c)
+    if planes is None:
+        planes = depth_planes(c0, c1, c2, camera, target, c)
+    pa, pb, pe = planes
+    facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
+    dr.eval(c0, c1, c2, pa, pb, pe)
+    k0, k1, k2, ktri = _clip.clip(c0, c1, c2, tri, camera, target.grid_w, target.grid_h, target.n, c)
+    return _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, (pa, pb, pe), facing_sign, c)
+
+
+def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c):
+    S = float(SUBPIXEL)
+    half = S / 2
+    W, H = target.grid_w, target.grid_h
+    if dr.width(ktri) == 0:
+        return _empty()
+    # -- setup: project, snap, area, facing, rows -------------------------------
+    snap = lambda v: dr.round(mi.Float64(v) * S)
+    xs, ys = [], []
+    for k in (k0, k1, k2):
+        X, Y = camera.project(k, c, scale=target.n)
+        xs.append(snap(X)); ys.append(snap(Y))
+    x0, x1, x2 = xs
+    y0, y1, y2 = ys
+    area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
+    # (x/z, y/z) -> (X, Y) preserves orientation iff ax*ay > 0; a triangle whose
+    # normal faces the eye has negative area in (x/z, y/z) (camera looks along +z).
+    front = (area * facing_sign) < 0
+    if flip is not None:
+        front ^= dr.gather(mi.Bool, flip, ktri)
+    ok = dr.isfinite(area) & (area != 0)
+    if cull == "back":
+        ok &= front
+    elif cull == "front":
+        ok &= ~front
+    neg = area < 0
+    # Counter-clockwise (positive area) order for the edge functions.
+    x1, x2 = dr.select(neg, x2, x1), dr.select(neg, x1, x2)
+    y1, y2 = dr.select(neg, y2, y1), dr.select(neg, y1, y2)
+    ymin = dr.minimum(dr.minimum(y0, y1), y2)
+    ymax = dr.maximum(dr.maximum(y0, y1), y2)
+    xmin = dr.minimum(dr.minimum(x0, x1), x2)
+    xmax = dr.maximum(dr.maximum(x0, x1), x2)
+    row_lo = dr.maximum(dr.ceil((ymin - half) / S), 0.0)
+    row_hi = dr.minimum(dr.floor((ymax - half) / S), float(H - 1))
+    col_lo = dr.maximum(dr.ceil((xmin - half) / S), 0.0)
+    col_hi = dr.minimum(dr.floor((xmax - half) / S), float(W - 1))
+    ok &= (row_hi >= row_lo) & (col_hi >= col_lo)
+    nrows = mi.UInt32(dr.select(ok, mi.Int32(row_hi - row_lo) + 1, 0))
+    tri_data = [x0, y0, x1, y1, x2, y2]
+    dr.eval(nrows, row_lo, col_lo, col_hi, front, *tri_data)
+
+    # -- rows: exact span of each row --------------------------------------------
+    t, rank, nrow_total = _expand(nrows)
+    if nrow_total == 0:
+        return _empty()
+    g64 = lambda a: dr.gather(mi.Float64, a, t)
+    X0, Y0, X1, Y1, X2, Y2 = [g64(a) for a in tri_data]
+    gy = mi.Int32(dr.gather(mi.Float64, row_lo, t)) + mi.Int32(rank)
+    py = mi.Float64(gy) * S + half
+    lo = g64(col_lo)
+    hi = g64(col_hi)
+    for (ax_, ay_, bx_, by_) in ((X0, Y0, X1, Y1), (X1, Y1, X2, Y2), (X2, Y2, X0, Y0)):
+        dx, dy = bx_ - ax_, by_ - ay_
+        # E(k) = dx (py - ay) - dy (k S + half - ax) >= bias, bias 0 on top-left edges
+        owns = (dy > 0) | ((dy == 0) & (dx < 0))
+        bias = dr.select(owns, 0.0, 1.0)
+        C = dx * (py - ay_) - dy * (half - ax_)
+        A = -dy * S
+        bound = (bias - C) / A
+        lo = dr.select(A > 0, dr.maximum(lo, dr.ceil(bound)), lo)
+        hi = dr.select(A < 0, dr.minimum(hi, dr.floor(bound)), hi)
+        empty = (A == 0) & (C < bias)
+        hi = dr.select(empty, lo - 1, hi)
+    ncols = mi.UInt32(dr.select(hi >= lo, mi.Int32(hi - lo) + 1, 0))
+    row_col0 = mi.Int32(lo)
+    dr.eval(ncols, row_col0, gy)
+    row_tri = t
+
+    # -- fragments -----------------------------------------------------------------
+    r, rank2, nfrag = _expand(ncols)
+    if nfrag == 0:
+        return _empty()
+    tri_local = dr.gather(mi.UInt32, row_tri, r)
+    gx = mi.UInt32(dr.gather(mi.Int32, row_col0, r) + mi.Int32(rank2))
+    gyf = mi.UInt32(dr.gather(mi.Int32, gy, r))
+    tid = dr.gather(mi.UInt32, ktri, tri_local)
+    pa, pb, pe = planes
+    inv_z = dr.fma(dr.gather(mi.Float, pa, tid), mi.Float(gx) + 0.5,
+                   dr.fma(dr.gather(mi.Float, pb, tid), mi.Float(gyf) + 0.5, dr.gather(mi.Float, pe, tid)))
+    depth = dr.rcp(inv_z)
+    frags = Fragments(sample=target.sample_index(gx, gyf), tri=tid, depth=depth,
+                      front=dr.gather(mi.Bool, front, tri_local))
+    return frags
+
+
+def _empty() -> Fragments:
+    return Fragments(dr.zeros(mi.UInt32, 0), dr.zeros(mi.UInt32, 0), dr.zeros(mi.Float, 0),
+                     dr.zeros(mi.Bool, 0))
+
+
+# -- depth buffer -------------------------------------------------------------------
+
+def clear_depth(target: Target) -> mi.UInt64:
+    """An empty visibility/depth buffer: one UInt64 key per sample."""
+    return dr.full(mi.UInt64, EMPTY, target.size)
+
+
+def depth_keys(frags: Fragments) -> mi.UInt64:
+    bits = dr.reinterpret_array(mi.UInt32, frags.depth)
+    return (mi.UInt64(bits) << 32) | mi.UInt64(frags.tri)
+
+
+def depth_test(frags: Fragments, zbuf: mi.UInt64, active=None) -> mi.UInt64:
+    """The nearest fragment per sample: atomic min of packed keys into ``zbuf``
+    (a new buffer is returned; ``zbuf`` is not modified).  ``active`` masks
+    fragments (e.g. by front/back facing)."""
+    out = mi.UInt64(zbuf)
+    if len(frags) == 0:
+        return out
+    valid = (frags.depth > 0) & dr.isfinite(frags.depth)
+    if active is not None:
+        valid &= active
+    # Scatters are copy-on-write in Dr.Jit: the caller's zbuf stays as it was.
+    dr.scatter_reduce(dr.ReduceOp.Min, out, depth_keys(frags), frags.sample, valid)
+    dr.eval(out)
+    return out
+
+
+def resolve(zbuf: mi.UInt64):
+    """Visibility buffer -> (valid Bool, triangle id UInt32, camera-space z Float) per sample."""
+    valid = zbuf != mi.UInt64(EMPTY)
+    tri = mi.UInt32(zbuf & mi.UInt64(0xFFFFFFFF))
+    z = dr.reinterpret_array(mi.Float, mi.UInt32(zbuf >> 32))
+    return valid, dr.select(valid, tri, NO_TRIANGLE), dr.select(valid, z, dr.inf)
+
+
+def depth_of(zbuf: mi.UInt64, samples) -> mi.Float:
+    """Camera-space z stored in ``zbuf`` at ``samples`` (inf where empty): for
+    depth-tested passes over fragment streams (stencil, shadow volumes)."""
+    key = dr.gather(mi.UInt64, zbuf, samples)
+    z = dr.reinterpret_array(mi.Float, mi.UInt32(key >> 32))
+    return dr.select(key != mi.UInt64(EMPTY), z, dr.inf)

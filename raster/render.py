@@ -1,0 +1,171 @@
+"""``raster.render``: the passes in order, nothing else.
+
+    scene -> SceneData (raster.scene.load)
+          -> fragments of all triangles (raster.rasterize.fragments)
+          -> depth test into a visibility buffer (raster.rasterize.depth_test)
+          -> G-buffer at the visible samples (raster.interpolate.gbuffer)
+          -> shading (raster.shading.shade)
+          -> box filter of the n x n samples of each pixel -> Frame
+
+Each pass is a function from explicit buffers to buffers and can be called on
+its own (the stencil/shadow passes of later techniques reuse them).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from mitsuba_plugins import ReliefError
+
+from . import interpolate, rasterize
+from . import shading as _shading
+from . import scene as _scene
+from .rasterize import Target
+
+
+@dataclass
+class Frame:
+    """A rendered frame; every field converts with ``np.asarray``.
+
+    =============== ===============================================================
+    ``color``       (H, W, 3) mi.TensorXf, differentiable (the box-filtered samples)
+    ``depth``       (H, W) distance from the eye along the pixel's ray, inf where
+                    nothing is hit (Mitsuba's ``si.t`` is measured from the near
+                    plane: ours = si.t + near / cos(angle to the optical axis))
+    ``normal``      (H, W, 3) world-space shading normal (0 on background)
+    ``uv``          (H, W, 2) texture coordinates (0 on background)
+    ``shape_index`` (H, W) int32 index into ``scene.shapes()``, -1 on background
+    =============== ===============================================================
+
+    AOVs (depth, normal, uv, shape_index) come from one sample per pixel: the
+    pixel centre for odd n (spp = 1, 9, 25, ...), else the sample just below and
+    right of it.
+    """
+    color: object
+    depth: object
+    normal: object
+    uv: object
+    shape_index: object
+
+    def numpy(self) -> dict:
+        return {k: np.asarray(getattr(self, k)) for k in ("color", "depth", "normal", "uv", "shape_index")}
+
+
+def _check_variant():
+    v = mi.variant()
+    if v is None:
+        raise ReliefError("raster: no Mitsuba variant is active (mitsuba_plugins.register() sets one)")
+    if mi.is_spectral or "polarized" in v:
+        raise ReliefError(f"raster: variant {v!r} is not supported; use an RGB or mono variant "
+                          "(llvm_ad_rgb, cuda_ad_rgb, ...)")
+
+
+def geometry_pass(data, target: Target, *, cull=None, zbuf=None, c=None):
+    """Rasterize every triangle of ``data``; returns (fragments, depth-tested zbuf)."""
+    P = data.positions
+    f0, f1, f2 = data.faces
+    v0 = dr.gather(mi.Point3f, P, f0)
+    v1 = dr.gather(mi.Point3f, P, f1)
+    v2 = dr.gather(mi.Point3f, P, f2)
+    flip = dr.gather(mi.Bool, data.part_flip, data.face_part)
+    frags = rasterize.fragments(v0, v1, v2, data.camera, target, flip=flip, cull=cull, c=c)
+    zbuf = rasterize.clear_depth(target) if zbuf is None else zbuf
+    return frags, rasterize.depth_test(frags, zbuf)
+
+
+def sample_rays(data, target: Target, samples=None, c=None):
+    """Eye position and unit directions of the camera rays through ``samples``
+    (default: every sample of ``target``)."""
+    if samples is None:
+        samples = dr.arange(mi.UInt32, target.size)
+    X, Y = target.sample_position(samples)
+    return data.camera.ray(X, Y, c, scale=target.n)
+
+
+def gbuffer_pass(data, target: Target, zbuf, c=None) -> interpolate.GBuffer:
+    """Per-sample attributes of the visible triangles in ``zbuf``."""
+    valid, tri, z = rasterize.resolve(zbuf)
+    o, d = sample_rays(data, target, c=c)
+    # Fallback distance where the ray/triangle solve degenerates: camera z over
+    # the cosine between the ray and the optical axis.
+    R = (c or data.camera.opaque())["R"]
+    cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
+    return interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis)
+
+
+def resolve_samples(target: Target, values):
+    """Box filter: mean over the n x n samples of each pixel (pixel-major order)."""
+    if target.spp == 1:
+        return values
+    if dr.depth_v(values) > 1:
+        return type(values)(*[dr.block_sum(values[i], target.spp) * (1.0 / target.spp)
+                              for i in range(len(values))])
+    return dr.block_sum(values, target.spp) * (1.0 / target.spp)
+
+
+def _representative(target: Target):
+    n = target.n
+    k = (n // 2) * n + n // 2
+    return dr.arange(mi.UInt32, target.width * target.height) * target.spp + k
+
+
+def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None,
+           phong: "_shading.Phong | None" = None, visibility=None,
+           sphere_segments: int = _scene.DEFAULT_SPHERE_SEGMENTS,
+           disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = 16) -> Frame:
+    """Rasterize ``scene`` (an ``mi.Scene``, or a :class:`raster.scene.SceneData`
+    from :func:`raster.scene.load` to reuse an import) as seen by ``sensor``.
+
+    =================== =================================================================
+    ``spp``             samples per pixel, a square n^2: an n x n stratified grid (1 = centre)
+    ``shading``         'lambert' (radiometric diffuse, as Mitsuba's ``direct``), 'bsdf'
+                        (Mitsuba's BSDF per light), 'phong' (the lecture's model),
+                        'albedo' (unlit diffuse reflectance); see :mod:`raster.shading`
+    ``sensor``          index into ``scene.sensors()`` (or an ``mi.Sensor``)
+    ``cull``            None, 'back' or 'front' face culling
+    ``phong``           :class:`raster.shading.Phong` constants (mode 'phong')
+    ``visibility``      S_i: ``visibility(light, k, si, ds) -> mi.Float`` or None (all lit)
+    ``sphere_segments`` tessellation of spheres (default 64 around, 32 rings)
+    ``disk_segments``   triangles per disk (default 64)
+    ``light_samples``   fixed samples per area/environment emitter (default 16)
+    =================== =================================================================
+    """
+    _check_variant()
+    if isinstance(scene, _scene.SceneData):
+        data = scene
+    else:
+        data = _scene.load(scene, sensor=sensor, sphere_segments=sphere_segments,
+                           disk_segments=disk_segments, light_samples=light_samples)
+    if shading not in _shading.MODES:
+        raise ReliefError(f"raster: shading: expected one of {', '.join(_shading.MODES)}, got {shading!r}")
+    cam = data.camera
+    target = Target.for_spp(cam.width, cam.height, spp)
+    c = cam.opaque()
+    H, W = cam.height, cam.width
+    if data.parts:
+        _, zbuf = geometry_pass(data, target, cull=cull, c=c)
+    else:
+        zbuf = rasterize.clear_depth(target)
+    gb = gbuffer_pass(data, target, zbuf, c=c)
+    color = _shading.shade(gb, data, shading, phong=phong, visibility=visibility)
+    color = resolve_samples(target, color)
+    rep = _representative(target)
+    valid = dr.gather(mi.Bool, gb.valid, rep)
+    depth = dr.gather(mi.Float, gb.t, rep)
+    normal = dr.select(valid, dr.gather(mi.Vector3f, gb.n, rep), 0.0)
+    uv = dr.select(valid, dr.gather(mi.Point2f, gb.uv, rep), 0.0)
+    part = dr.gather(mi.UInt32, gb.part, rep, valid)
+    shape_index = dr.select(valid, dr.gather(mi.Int32, data.part_scene_index, part, valid), -1) \
+        if data.parts else dr.full(mi.Int32, -1, W * H)
+    if not mi.is_rgb:
+        color = mi.Color3f(color[0], color[0], color[0])
+    return Frame(
+        color=mi.TensorXf(dr.ravel(mi.Color3f(color)), shape=(H, W, 3)),
+        depth=mi.TensorXf(depth, shape=(H, W)),
+        normal=mi.TensorXf(dr.ravel(normal), shape=(H, W, 3)),
+        uv=mi.TensorXf(dr.ravel(uv), shape=(H, W, 2)),
+        shape_index=mi.TensorXi(shape_index, shape=(H, W)),
+    )
