@@ -222,6 +222,9 @@ class Texture:
         to Mitsuba's defaults).  8-bit data is decoded (/255, and sRGB to
         linear where Mitsuba does, i.e. unless ``raw``) to float32, so that
         gradients can flow to it."""
+        if mi.is_spectral:
+            raise ReliefError(f"raster.texture: variant {mi.variant()} is spectral; the "
+                              "rasterizer reads RGB textures (use an *_rgb variant)")
         params = mi.traverse(texture)
         keys = set(params.keys())
         if "data" not in keys:
@@ -239,21 +242,37 @@ class Texture:
         to_uv = params["to_uv"] if "to_uv" in keys else None
         shape = tuple(raw_data.shape)
         if "u8" in type(raw_data).__name__:
+            # 8-bit texels: code/255, sRGB-decoded unless the texture is raw;
+            # which one is decided with the modes, by reproducing eval().
             codes = mi.UInt32(raw_data.array)
-            base = mi.TensorXf(dr.gather(mi.Float, _u8_table(False), codes), shape)
-            decoded = mi.TensorXf(dr.gather(mi.Float, _u8_table(True), codes), shape)
-            srgb = _closest([cls(base, "nearest", "clamp", to_uv),
-                             cls(decoded, "nearest", "clamp", to_uv)],
-                            texture, inside=True, prefer=[1 if _is_raw(texture) is False else 0])
-            data = [base, decoded][srgb]
+            srgb_first = _is_raw(texture) is False
+            datas = [mi.TensorXf(dr.gather(mi.Float, _u8_table(srgb), codes), shape)
+                     for srgb in ((True, False) if srgb_first else (False, True))]
         else:
-            data = mi.TensorXf(mi.Float(raw_data.array), shape)
-        if filter_type is None or wrap_mode is None:
-            combos = [(f, w) for f in FILTER_TYPES for w in WRAP_MODES
-                      if (filter_type in (None, f)) and (wrap_mode in (None, w))]
-            best = _closest([cls(data, f, w, to_uv) for f, w in combos], texture, inside=False)
-            filter_type, wrap_mode = combos[best]
+            datas = [mi.TensorXf(mi.Float(raw_data.array), shape)]
+        if filter_type is not None and wrap_mode is not None and len(datas) == 1:
+            return cls(datas[0], filter_type, wrap_mode, to_uv)
+        combos = [(d, f, w) for d in range(len(datas)) for f in FILTER_TYPES for w in WRAP_MODES
+                  if (filter_type in (None, f)) and (wrap_mode in (None, w))]
+        best = _closest([cls(datas[d], f, w, to_uv) for d, f, w in combos], texture)
+        d, filter_type, wrap_mode = combos[best]
+        data = datas[d]
         return cls(data, filter_type, wrap_mode, to_uv)
+
+    @classmethod
+    def from_params(cls, params, prefix: str, filter_type: str | None = None,
+                    wrap_mode: str | None = None) -> "Texture":
+        """From scene parameters (``mi.traverse(scene)``) and a texture's key
+        prefix, e.g. ``'shape.bsdf.reflectance'``: the texture object is the
+        parent of ``prefix + '.data'`` (or ``'.value'``).  Gradients enabled
+        on ``params[prefix + '.data']`` (then ``params.update()``) reach
+        :attr:`data` of the returned texture."""
+        for leaf in (".data", ".value"):
+            if prefix + leaf in params.properties:
+                return cls.from_mitsuba(params.properties[prefix + leaf][2],
+                                        filter_type, wrap_mode)
+        raise ReliefError(f"raster.texture: no texture parameters under {prefix!r}; "
+                          f"expected a key {prefix + '.data'!r} or {prefix + '.value'!r}")
 
     @classmethod
     def from_bitmap(cls, bitmap, *, raw: bool = False, filter_type: str = "bilinear",
@@ -272,7 +291,7 @@ class Texture:
         return cls.from_mitsuba(tex, filter_type, wrap_mode)
 
     @classmethod
-    def from_array(cls, array, *, raw: bool = True, filter_type: str = "bilinear",
+    def from_array(cls, array, *, raw: bool = False, filter_type: str = "bilinear",
                    wrap_mode: str = "repeat", to_uv=None) -> "Texture":
         """From a numpy array (H, W[, C]).  Float arrays are linear values
         used as they are; uint8/uint16 arrays go through :meth:`from_bitmap`
@@ -297,9 +316,17 @@ class Texture:
     def pyramid(self) -> list:
         """The mip levels (list of mi.TensorXf), rebuilt when ``data``
         changed (a new array, or one with gradients newly enabled)."""
+        return self._mip()[0]
+
+    def _mip(self):
+        """(levels, flat buffer of all levels, widths, heights, offsets)."""
         key = (self.data.array.index, dr.grad_enabled(self.data))
         if self._pyramid is None or self._pyramid_key != key:
-            self._pyramid = mip_pyramid(self.data)
+            levels = mip_pyramid(self.data)
+            buffer = dr.concat([l.array for l in levels]) if len(levels) > 1 else levels[0].array
+            offsets = np.cumsum([0] + [dr.width(l.array) for l in levels])[:-1]
+            self._pyramid = (levels, buffer, [int(l.shape[1]) for l in levels],
+                             [int(l.shape[0]) for l in levels], [int(o) for o in offsets])
             self._pyramid_key = key
         return self._pyramid
 
@@ -360,12 +387,8 @@ class Texture:
         return self._pack(self._trilinear(self.transform_uv(uv), mi.Float(lam), active))
 
     def _trilinear(self, uv, lam, active):
-        levels = self.pyramid()
+        levels, buffer, widths, heights, offsets = self._mip()
         q = len(levels) - 1
-        widths = [int(l.shape[1]) for l in levels]
-        heights = [int(l.shape[0]) for l in levels]
-        offsets = np.cumsum([0] + [l.array.shape[0] for l in levels])[:-1]
-        buffer = dr.concat([l.array for l in levels]) if q > 0 else levels[0].array
         d = dr.clip(lam, 0.0, float(q))
         d1 = mi.Int32(dr.floor(d))
         d2 = dr.minimum(d1 + 1, q)
@@ -413,21 +436,17 @@ def _as_transform4(to_uv):
     return mi.ScalarTransform4f(m.astype(np.float32))
 
 
-def _probe_uvs(inside: bool):
+def _probe_uvs():
     rng = np.random.default_rng(12345)
-    if inside:
-        u = rng.uniform(0.05, 0.95, 256)
-        v = rng.uniform(0.05, 0.95, 256)
-    else:
-        u = np.concatenate([rng.uniform(-2.3, 3.3, 768), np.linspace(-1, 2, 64)])
-        v = np.concatenate([rng.uniform(-2.3, 3.3, 768), np.linspace(2, -1, 64)])
+    u = np.concatenate([rng.uniform(-2.3, 3.3, 768), np.linspace(-1, 2, 64)])
+    v = np.concatenate([rng.uniform(-2.3, 3.3, 768), np.linspace(2, -1, 64)])
     return mi.Point2f(u.astype(np.float32), v.astype(np.float32))
 
 
-def _closest(candidates, texture, inside: bool, prefer=(0,)) -> int:
+def _closest(candidates, texture) -> int:
     """Index of the candidate Texture whose lookups best reproduce the
-    Mitsuba texture at probe uvs (preferred indices first among equals)."""
-    uv = _probe_uvs(inside)
+    Mitsuba texture at probe uvs (the first one among equals)."""
+    uv = _probe_uvs()
     si = dr.zeros(mi.SurfaceInteraction3f, dr.width(uv))
     si.uv = uv
     ref = mi.Color3f(texture.eval(si))
@@ -438,9 +457,5 @@ def _closest(candidates, texture, inside: bool, prefer=(0,)) -> int:
         diffs.append(dr.abs(val - ref))
     dr.eval(diffs)  # one kernel for all candidates
     errors = [float(np.max(np.array(d))) for d in diffs]
-    order = list(prefer) + [i for i in range(len(candidates)) if i not in prefer]
     best = min(errors)
-    for i in order:
-        if errors[i] <= best + 1e-6:
-            return i
-    return int(np.argmin(errors))
+    return next(i for i, e in enumerate(errors) if e <= best + 1e-6)

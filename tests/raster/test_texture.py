@@ -210,3 +210,25 @@ def test_texel_gradients_match_finite_differences(mipmapped):
         fd = (float(loss(Texture(plus, "bilinear", "mirror"))[0])
               - float(loss(Texture(minus, "bilinear", "mirror"))[0])) / (2 * h)
         assert grad[j, i, c] == pytest.approx(fd, rel=1e-3, abs=1e-4)
+
+
+def test_gradients_reach_scene_parameters():
+    arr = ARRAYS["rgb_f32"]
+    scene = mi.load_dict({"type": "scene", "s": {"type": "sphere", "bsdf": {
+        "type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": mi.Bitmap(arr),
+                                           "wrap_mode": "mirror", "filter_type": "nearest"}}}})
+    params = mi.traverse(scene)
+    key = "s.bsdf.reflectance.data"
+    dr.enable_grad(params[key])
+    params.update()
+    tex = Texture.from_params(params, "s.bsdf.reflectance")
+    assert (tex.filter_type, tex.wrap_mode) == ("nearest", "mirror")
+    # Texel (row 1, column 2) centre, red channel.
+    value = tex.sample(mi.Point2f(2.5 / 7, 1.5 / 5))
+    dr.backward(value.x)
+    grad = np.array(dr.grad(params[key]))
+    expected = np.zeros_like(arr)
+    expected[1, 2, 0] = 1
+    np.testing.assert_array_equal(grad, expected)
+    with pytest.raises(ReliefError, match="no texture parameters"):
+        Texture.from_params(params, "s.bsdf.nothing")
