@@ -16,7 +16,7 @@ from ._setup import ReliefError, ensure_variant, check_llvm, requested_variant  
 from . import _registry
 
 # Modules whose import declares plugins (one concept per file).
-_PLUGIN_MODULES = ("dielectric", "filter", "normalmap", "bumpmap", "envmap")
+_PLUGIN_MODULES = ("dielectric", "filter", "normalmap", "bumpmap", "envmap", "cubemap")
 
 
 def _load_modules() -> None:
