@@ -64,6 +64,12 @@ def wrap(pos, res, wrap_mode: str):
 
 
 def _gather_texel(buffer, offset, x, y, width, channels, active):
+    if channels in (2, 3, 4):
+        # One packet gather per texel (offsets are multiples of `channels`).
+        vec = {2: mi.Vector2f, 3: mi.Vector3f, 4: mi.Vector4f}[channels]
+        texel = mi.UInt32(offset // channels + y * width + x)
+        v = dr.gather(vec, buffer, texel, active)
+        return [v[c] for c in range(channels)]
     idx = mi.UInt32(offset + (y * width + x) * channels)
     return [dr.gather(mi.Float, buffer, idx + c, active) for c in range(channels)]
 
