@@ -156,7 +156,10 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None) -> GBuffer:
         sq = dr.sqrt(disc)
         invA = dr.rcp(dr.select(A > 0, A, 1.0))
         s1, s2 = (-B - sq) * invA, (-B + sq) * invA
-        s = dr.select(dr.abs(s1 - t) <= dr.abs(s2 - t), s1, s2)
+        # The tessellation is wound outwards: a ray entering through a triangle's
+        # front takes the near root, one leaving through its back the far root.
+        entering = dr.dot(dr.cross(e1, e2), d) < 0
+        s = dr.select(entering, s1, s2)
         s = dr.select(dr.isfinite(s), s, t)
         t = dr.select(is_sphere, s, t)
         p = dr.fma(d, t, o)

@@ -255,7 +255,11 @@ def _shape_to_world(shape) -> np.ndarray:
     params = mi.traverse(shape)
     if "to_world" not in params:
         raise ReliefError(f"raster: {_describe(shape)} exposes no to_world")
-    return _matrix(params["to_world"])
+    # Analytic shapes intersect in object space through the transform's *stored*
+    # inverse (which differs from the true one when, e.g., rotate() was given a
+    # non-unit axis); the shape Mitsuba traces is the image of the unit shape
+    # under the inverse of that, so tessellate with it.
+    return np.linalg.inv(_matrix(params["to_world"].inverse()))
 
 
 def _add_shape(b: _Builder, scene_index: int, shape, opts, instance_M=None, owner=None):
@@ -345,7 +349,7 @@ def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
 
     groups = {}
     for name, obj in _children(scene).items():
-        if isinstance(obj, mi.Shape) and obj.class_name() == "ShapeGroup":
+        if isinstance(obj, mi.Shape) and obj.class_name().startswith("ShapeGroup"):
             groups[name] = obj
     opts = {"sphere_segments": int(sphere_segments), "disk_segments": int(disk_segments), "groups": groups}
     b = _Builder()

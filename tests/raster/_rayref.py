@@ -1,0 +1,90 @@
+"""Mitsuba references for the rasterizer tests: ray casts through pixel centres
+(the rays sensor.sample_ray gives for ((x + 0.5)/W, (y + 0.5)/H)) and small
+scene builders."""
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+T = mi.ScalarTransform4f
+
+
+def sensor(origin=(1.0, 2.0, 5.0), target=(0, 0, 0), up=(0, 1, 0), fov=40.0, res=(48, 36),
+           spp=4, **extra):
+    film = {"type": "hdrfilm", "width": res[0], "height": res[1], "rfilter": {"type": "box"},
+            **extra.pop("film", {})}
+    return {"type": "perspective", "fov": fov,
+            "to_world": T().look_at(origin=list(origin), target=list(target), up=list(up)),
+            "film": film, "sampler": {"type": "independent", "sample_count": spp}, **extra}
+
+
+def diffuse(rgb):
+    return {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(rgb)}}
+
+
+def scene(shapes: dict, sensor_dict=None, integrator="direct", **more):
+    d = {"type": "scene", "integrator": {"type": integrator}, "sensor": sensor_dict or sensor()}
+    d.update(shapes)
+    d.update(more)
+    return mi.load_dict(d, optimize=False)
+
+
+def ray_cast(sc, sensor_index=0):
+    """Per pixel centre: dict of hit (H, W) bool, shape index (-1 background),
+    depth (distance from the eye), normal (shading), uv, as numpy."""
+    s = sc.sensors()[sensor_index]
+    W, H = s.film().crop_size()
+    y, x = np.mgrid[0:H, 0:W]
+    pos = mi.Point2f(((x + 0.5) / W).ravel().astype(np.float32), ((y + 0.5) / H).ravel().astype(np.float32))
+    ray, _ = s.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    si = sc.ray_intersect(ray)
+    eye = np.array(mi.traverse(s)["to_world"].matrix).reshape(4, 4)[:3, 3]
+    near_t = np.array(dr.norm(ray.o - mi.Point3f(*[float(v) for v in eye])))
+    hit = np.array(si.is_valid()).reshape(H, W)
+    index = np.full(H * W, -1)
+    for k, shape in enumerate(sc.shapes()):
+        index[np.array(si.shape == mi.ShapePtr(shape))] = k
+    vec = lambda v, c: np.array(v).reshape(c, -1).T.reshape(H, W, c) if np.array(v).shape[0] == c \
+        else np.array(v).reshape(H, W, c)
+    return {"hit": hit, "shape_index": index.reshape(H, W),
+            "depth": np.where(hit, np.array(si.t).reshape(H, W) + near_t.reshape(H, W), np.inf),
+            "normal": vec(si.sh_frame.n, 3), "uv": vec(si.uv, 2),
+            "o": np.array(ray.o), "d": vec(ray.d, 3)}
+
+
+def interior(index: np.ndarray, normal: np.ndarray | None = None) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood shows the same shape (and, if given,
+    nearly the same normal): away from silhouettes and creases."""
+    ok = index >= 0
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            nb = np.roll(np.roll(index, dy, 0), dx, 1)
+            ok &= nb == index
+            if normal is not None:
+                nn = np.roll(np.roll(normal, dy, 0), dx, 1)
+                ok &= (nn * normal).sum(-1) > 0.9
+    ok[0, :] = ok[-1, :] = False
+    ok[:, 0] = ok[:, -1] = False
+    return ok
+
+
+def mesh(name, positions, faces, normals=None, uvs=None, bsdf=None):
+    """An mi.Mesh built from numpy arrays (V x 3 positions, F x 3 faces)."""
+    positions = np.asarray(positions, np.float32)
+    faces = np.asarray(faces, np.uint32)
+    m = mi.Mesh(name, len(positions), len(faces), has_vertex_normals=normals is not None,
+                has_vertex_texcoords=uvs is not None, props=_props(bsdf))
+    p = mi.traverse(m)
+    p["vertex_positions"] = mi.Float(positions.ravel())
+    p["faces"] = mi.UInt32(faces.ravel())
+    if normals is not None:
+        p["vertex_normals"] = mi.Float(np.asarray(normals, np.float32).ravel())
+    if uvs is not None:
+        p["vertex_texcoords"] = mi.Float(np.asarray(uvs, np.float32).ravel())
+    p.update()
+    return m
+
+
+def _props(bsdf):
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict(bsdf or diffuse((0.5, 0.5, 0.5)))
+    return props
