@@ -71,6 +71,8 @@ def _vec2(x):
 def _faces(x):
     if isinstance(x, mi.UInt32):
         return dr.unravel(mi.Vector3u, x)
+    if isinstance(x, (tuple, list)):
+        return mi.Vector3u(*x)
     return mi.Vector3u(x)
 
 
@@ -140,16 +142,22 @@ def vertex_tangents(positions, faces, texcoords, normals=None) -> VertexTangents
          - vertex positions: mi.Point3f/Vector3f, or flat mi.Float (3 per vertex),
            as Mitsuba's ``vertex_positions``
        * - faces
-         - mi.Vector3u or flat mi.UInt32 (3 per triangle), as ``faces``
+         - mi.Vector3u, three mi.UInt32 (a tuple), or flat mi.UInt32 (3 per
+           triangle), as ``faces``
        * - texcoords
          - mi.Point2f or flat mi.Float (2 per vertex), as ``vertex_texcoords``
        * - normals
-         - vertex normals (same layouts); None: angle-weighted face normals
+         - vertex normals (same layouts); None, or zero for a vertex:
+           angle-weighted face normals
 
     Returns :class:`VertexTangents` (one entry per vertex)."""
     P, F, UV = _vec3(positions), _faces(faces), _vec2(texcoords)
     n_vertices = dr.width(P)
-    N = vertex_normals(P, F) if normals is None else _vec3(normals)
+    N = vertex_normals(P, F)
+    if normals is not None:
+        # Zero normals (flat-shaded parts) fall back to the geometric ones.
+        given = _vec3(normals)
+        N = dr.select(dr.squared_norm(given) > 0.0, given, N)
     p = [dr.gather(mi.Vector3f, P, F[k]) for k in range(3)]
     uv = [dr.gather(mi.Vector2f, UV, F[k]) for k in range(3)]
     dp_du, dp_dv, valid = face_tangents(p[0], p[1], p[2], uv[0], uv[1], uv[2])

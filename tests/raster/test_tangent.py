@@ -254,3 +254,18 @@ def test_tbn_round_trip_and_lecture_matrices():
     # Lighting in tangent space: N.L is L's z in tangent space.
     np.testing.assert_allclose(np.array(to_tangent(v, T, B, N).z), np.array(dr.dot(v, N)),
                                atol=1e-6)
+
+
+def test_layouts_and_zero_normals():
+    # Flat Mitsuba-style buffers, a tuple of index arrays, and zero normals
+    # (flat-shaded parts) give the same frames as the vector layouts.
+    P, F, UV = _grid(6, 4, _sphere)
+    ref = vertex_tangents(*_arrays(P, F, UV))
+    flat = vertex_tangents(mi.Float(P.ravel()), mi.UInt32(F.ravel()), mi.Float(UV.ravel()),
+                           normals=mi.Float(np.zeros(P.size, np.float32)))
+    tup = vertex_tangents(mi.Point3f(P.T), tuple(mi.UInt32(F[:, k]) for k in range(3)),
+                          mi.Point2f(UV.T))
+    for other in (flat, tup):
+        np.testing.assert_allclose(_np3(other.tangent), _np3(ref.tangent), atol=1e-6)
+        np.testing.assert_allclose(_np3(other.normal), _np3(ref.normal), atol=1e-6)
+        np.testing.assert_array_equal(np.array(other.sign), np.array(ref.sign))
