@@ -1,6 +1,8 @@
 # make demo  : render the default scene into out/ (EXR + PNG previews)
 # make test  : run the test suite
-# make bench : run the benchmarks (ratios measured side by side in one run)
+# make bench : run the benchmarks (ratios measured side by side in one run),
+#              after installing and self-checking their OpenGL reference
+#              (scripts/ensure-gl, .[bench], python -m benchmarks.gl.selfcheck)
 # Each target creates and reuses .venv and installs the project into it, and
 # makes sure a libLLVM that Dr.Jit 1.5 can use is present (scripts/ensure-llvm).
 
@@ -27,7 +29,14 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(LLVM) $(PY) -m pytest -q $(PYTEST_ARGS)
 
-bench: $(STAMP)
+BENCH_STAMP := $(VENV)/.relief-bench-installed
+$(BENCH_STAMP): $(STAMP) pyproject.toml
+	$(PY) -m pip install -q -e '.[bench]'
+	touch $@
+
+bench: $(BENCH_STAMP)
+	scripts/ensure-gl
+	$(LLVM) $(PY) -m benchmarks.gl.selfcheck
 	$(LLVM) $(PY) -m benchmarks
 
 clean:
