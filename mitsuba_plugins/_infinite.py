@@ -137,11 +137,16 @@ def texel_luminance(data: np.ndarray) -> np.ndarray:
     return (mean * flat[:, 3]).reshape(data.shape[:-1])
 
 
-def decode_spectrum(values, wavelengths, active, scale, d65, include_whitepoint=True):
-    """mi.Spectrum from interpolated encoded texels (RGB / mono variants)."""
-    if mi.is_monochromatic:
-        return mi.Spectrum(values[0]) * scale
-    return mi.Spectrum(values[0], values[1], values[2]) * scale
+def depolarized(value):
+    """Emitted radiance as mi.Spectrum: in polarized variants an unpolarized
+    Mueller matrix (the built-in's ``depolarizer``), else unchanged."""
+    return mi.depolarizer(value) if mi.is_polarized else value
+
+
+def as_spectrum(value):
+    """mi.Spectrum of an unpolarized value the way C++ converts it implicitly
+    (the built-in's eval_direction / sample_wavelengths)."""
+    return mi.Spectrum(value) if mi.is_polarized else value
 
 
 def sample_shifted(sample):

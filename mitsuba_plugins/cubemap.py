@@ -224,18 +224,18 @@ def _build():
                                           self.m_scale, self.m_d65 if include_whitepoint else None)
             v = dr.lerp(dr.lerp(v00, v01, fx), dr.lerp(v10, v11, fx), fy)
             if mi.is_monochromatic:
-                return mi.Spectrum(v.x) * self.m_scale
-            return mi.Spectrum(v.x, v.y, v.z) * self.m_scale
+                return mi.UnpolarizedSpectrum(v.x) * self.m_scale
+            return mi.UnpolarizedSpectrum(v.x, v.y, v.z) * self.m_scale
 
         def _eval_dir(self, d_local, wavelengths, active, include_whitepoint=True):
             face, s, t = self._face_st(d_local)
             return self._lookup(face, s, t, wavelengths, active, include_whitepoint)
 
         def eval(self, si, active=True):
-            return self._eval_dir(self.m_to_world.inverse() @ (-si.wi), si.wavelengths, active)
+            return inf.depolarized(self._eval_dir(self.m_to_world.inverse() @ (-si.wi), si.wavelengths, active))
 
         def eval_direction(self, it, ds, active=True):
-            return self._eval_dir(self.m_to_world.inverse() @ ds.d, it.wavelengths, active)
+            return inf.as_spectrum(self._eval_dir(self.m_to_world.inverse() @ ds.d, it.wavelengths, active))
 
         # -- sampling -----------------------------------------------------
         def _sample_local(self, sample, active):
@@ -275,7 +275,7 @@ def _build():
             ds.emitter = mi.EmitterPtr(self)
             ds.d = d
             ds.dist = dist
-            weight = self._lookup(face, s, t, it.wavelengths, active) / ds.pdf
+            weight = inf.depolarized(self._lookup(face, s, t, it.wavelengths, active)) / ds.pdf
             return ds, dr.select(active, weight, 0.0)
 
         def pdf_direction(self, it, ds, active=True):
@@ -304,7 +304,7 @@ def _build():
             si.p = origin
             si.uv = mi.Point2f(s, t)
             wavelengths, wweight = self.m_d65.sample_spectrum(si, inf.sample_shifted(wavelength_sample), active)
-            weight = wweight * self._lookup(face, s, t, wavelengths, active, False)
+            weight = inf.as_spectrum(wweight * self._lookup(face, s, t, wavelengths, active, False))
             ray = mi.Ray3f(origin, d_global, time, wavelengths)
             weight = weight * (dr.pi * dr.square(sph.radius) / pdf)
             return ray, dr.select(active, weight, 0.0)
@@ -313,7 +313,7 @@ def _build():
             wavelengths, weight = self.m_d65.sample_spectrum(si, inf.sample_shifted(sample), active)
             # Radiance arriving along -si.wi (a cube map has no single uv chart).
             d = self.m_to_world.inverse() @ (-si.wi)
-            return wavelengths, weight * self._eval_dir(d, wavelengths, active, False)
+            return wavelengths, inf.as_spectrum(weight * self._eval_dir(d, wavelengths, active, False))
 
         def sample_position(self, time, sample, active=True):
             return dr.zeros(mi.PositionSample3f), dr.nan

@@ -175,8 +175,8 @@ def _build():
             if not mi.is_spectral:
                 val = self.m_tex.eval(pos, active)
                 if mi.is_monochromatic:
-                    return mi.Spectrum(val[0]) * self.m_scale
-                return mi.Spectrum(val[0], val[1], val[2]) * self.m_scale
+                    return mi.UnpolarizedSpectrum(val[0]) * self.m_scale
+                return mi.UnpolarizedSpectrum(val[0], val[1], val[2]) * self.m_scale
             corners = self.m_tex.eval_fetch(pos, active)
             pos_f = dr.fma(pos, mi.Point2f(w + 2.0, float(h)), -0.5)
             w1 = pos_f - dr.floor(pos_f)
@@ -185,10 +185,10 @@ def _build():
 
         def eval(self, si, active=True):
             v = self.m_to_world.inverse() @ (-si.wi)
-            return self._eval_uv(direction_to_uv(v), si.wavelengths, active)
+            return inf.depolarized(self._eval_uv(direction_to_uv(v), si.wavelengths, active))
 
         def eval_direction(self, it, ds, active=True):
-            return self._eval_uv(ds.uv, it.wavelengths, active)
+            return inf.as_spectrum(self._eval_uv(ds.uv, it.wavelengths, active))
 
         # -- sampling -----------------------------------------------------
         def sample_direction(self, it, sample, active=True):
@@ -214,7 +214,7 @@ def _build():
             ds.emitter = mi.EmitterPtr(self)
             ds.d = d
             ds.dist = dist
-            weight = self._eval_uv(uv, it.wavelengths, active) / ds.pdf
+            weight = inf.depolarized(self._eval_uv(uv, it.wavelengths, active)) / ds.pdf
             return ds, dr.select(active, weight, 0.0)
 
         def pdf_direction(self, it, ds, active=True):
@@ -255,7 +255,7 @@ def _build():
 
         def sample_wavelengths(self, si, sample, active=True):
             wavelengths, weight = self.m_d65.sample_spectrum(si, inf.sample_shifted(sample), active)
-            return wavelengths, weight * self._eval_uv(si.uv, wavelengths, active, False)
+            return wavelengths, inf.as_spectrum(weight * self._eval_uv(si.uv, wavelengths, active, False))
 
         def sample_position(self, time, sample, active=True):
             return dr.zeros(mi.PositionSample3f), dr.nan
@@ -288,7 +288,7 @@ def _spectral_bilinear(corners, w1, wavelengths, active, scale, d65):
     f1 = dr.fma(w0.x, fac[2], w1.x * fac[3])
     s = dr.fma(w0.y, s0, w1.y * s1)
     f = dr.fma(w0.y, f0, w1.y * f1)
-    result = mi.Spectrum(s * f * scale)
+    result = mi.UnpolarizedSpectrum(s * f * scale)
     if d65 is not None:
         si = dr.zeros(mi.SurfaceInteraction3f)
         si.wavelengths = wavelengths

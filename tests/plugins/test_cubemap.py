@@ -220,6 +220,16 @@ def test_mirror_ball_renders_like_envmap_within_resampling_error(integrator):
     assert np.abs(imgs[0] - imgs[1]).mean() / imgs[0].mean() <= 3e-3
 
 
+@pytest.mark.parametrize("variant", ["llvm_ad_mono", "llvm_ad_spectral"])
+def test_other_variants_render_like_envmap(variant):
+    import mitsuba_plugins
+    mitsuba_plugins.register(variant)
+    env, cube = _resampled_pair()
+    imgs = [np.array(mi.render(mi.load_dict(_scene(e, "path", {"type": "conductor"}, spp=4)), seed=2))
+            for e in (env, cube)]
+    assert np.abs(imgs[0] - imgs[1]).mean() / imgs[0].mean() <= 3e-3
+
+
 @pytest.mark.parametrize("integrator", ["path", "prb"])
 def test_diffuse_ball_renders_like_envmap_within_noise(integrator):
     # Emitter sampling differs (texel-wise cube pdf vs envmap's), so the

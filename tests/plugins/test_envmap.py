@@ -156,7 +156,7 @@ def test_data_gradient_matches_scale_gradient():
     assert abs((g * np.array(p["env.data"])).sum() - gs) <= 1e-3 * gs
 
 
-@pytest.mark.parametrize("variant", ["llvm_ad_mono", "llvm_ad_spectral"])
+@pytest.mark.parametrize("variant", ["llvm_ad_mono", "llvm_ad_spectral", "llvm_ad_spectral_polarized"])
 def test_other_variants_render_like_builtin(variant):
     mitsuba_plugins.register(variant)
     ref, ours = render_both({"bitmap": mi.Bitmap(smooth_map(8, 16)), "to_world": ROT}, spp=4, res=(16, 12))
