@@ -17,7 +17,8 @@
    - Factor on the radiance. (Default: 1.0) |exposed|, |differentiable|
  * - to_world
    - |transform|
-   - Emitter-to-world rotation. (Default: identity) |exposed|
+   - Emitter-to-world rotation (orthogonal; give ``rotate`` a unit axis).
+     (Default: identity) |exposed|
  * - data
    - |tensor|
    - (traverse only) the faces, shape (6, N, N, C), in the order px, nx, py,

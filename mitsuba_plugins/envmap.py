@@ -14,7 +14,9 @@ importance-sampled, with the built-in ``envmap``'s conventions (Mitsuba 3.9.1).
    - Factor on the radiance. (Default: 1.0) |exposed|, |differentiable|
  * - to_world
    - |transform|
-   - Emitter-to-world transformation. (Default: identity) |exposed|
+   - Emitter-to-world rotation. (Default: identity) |exposed|. As with the
+     built-in, it must be orthogonal: ``ScalarTransform4f().rotate(axis, deg)``
+     does not normalise ``axis``, so pass a unit axis.
  * - mis_compensation
    - |bool|
    - Subtract the mean luminance from the sampling density (Karlik et al.

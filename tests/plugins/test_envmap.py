@@ -163,10 +163,16 @@ def test_other_variants_render_like_builtin(variant):
     assert np.abs(ours - ref).mean() <= 1e-4
 
 
-def test_chi2_sampling_matches_pdf():
+@pytest.mark.parametrize("rotated", [False, True])
+def test_chi2_sampling_matches_pdf(rotated):
+    # Measured: the built-in passes this too under a rotation about a *unit*
+    # axis; Transform4f.rotate does not normalise its axis, and a non-unit
+    # axis gives a non-orthogonal to_world, which fails for both.
     from mitsuba.chi2 import ChiSquareTest, EmitterAdapter, SphericalDomain
-    bmp = mi.Bitmap(smooth_map(16, 32))
-    sample, pdf = EmitterAdapter("relief_envmap", {"type": "relief_envmap", "bitmap": bmp})
+    args = {"type": "relief_envmap", "bitmap": mi.Bitmap(smooth_map(16, 32))}
+    if rotated:
+        args["to_world"] = ROT
+    sample, pdf = EmitterAdapter("relief_envmap", args)
     chi2 = ChiSquareTest(domain=SphericalDomain(), sample_func=sample, pdf_func=pdf,
                          sample_dim=2, res=41, sample_count=400_000)
     assert chi2.run(), chi2.messages
