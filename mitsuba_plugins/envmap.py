@@ -131,10 +131,11 @@ def _build():
 
         # -- state --------------------------------------------------------
         def _rebuild(self):
-            h, sw, c = self.m_data.shape
-            if len(self.m_data.shape) != 3 or c != inf.pixel_width() or sw < 3:
+            shape = tuple(self.m_data.shape)
+            if len(shape) != 3 or shape[2] != inf.pixel_width() or shape[1] < 3 or shape[0] < 3:
                 raise ReliefError(f"{NAME}: parameter 'data': expected a tensor of shape (H, W + 2, "
-                                  f"{inf.pixel_width()}), got {self.m_data.shape}")
+                                  f"{inf.pixel_width()}) with H >= 3, W >= 1, got {shape}")
+            h, sw, c = shape
             w = sw - 2
             self.m_res = (w, h)
             # Refresh the halo from the real columns in a copy (the exposed

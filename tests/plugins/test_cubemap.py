@@ -333,3 +333,18 @@ def test_traverse_and_update_rebuild_lookups_and_sampling():
     ds.d = mi.Vector3f(*[mi.Float(d[:, i]) for i in range(3)])
     it = dr.zeros(mi.Interaction3f, 1000)
     assert np.allclose(np.array(em.pdf_direction(it, ds)), np.array(fresh.pdf_direction(it, ds)), rtol=1e-5)
+
+
+def test_data_gradient_matches_scale_gradient():
+    # Radiance is linear in the face texels (borders included, through the
+    # gathers that fill them): sum(dL/ddata * data) = scale dL/dscale.
+    _, cube = _resampled_pair(9, 16, 4)
+    sc = mi.load_dict(_scene(cube, "prb", {"type": "roughplastic", "alpha": 0.3}, spp=4))
+    p = mi.traverse(sc)
+    dr.enable_grad(p["env.data"], p["env.scale"])
+    p.update()
+    dr.backward(dr.mean(mi.render(sc, p, seed=1, seed_grad=2), axis=None))
+    g = np.array(dr.grad(p["env.data"]))
+    gs = dr.grad(p["env.scale"])[0]
+    assert gs > 0
+    assert abs((g * np.array(p["env.data"])).sum() - gs) <= 1e-3 * gs
