@@ -69,7 +69,7 @@ def choice(props: mi.Properties, name: str, options: tuple[str, ...], default: s
 
 def load_bitmap(path: str, plugin: str, param: str = "filename") -> mi.Bitmap:
     """Read an image file Mitsuba can read, resolving it like Mitsuba (file resolver)."""
-    resolved = str(mi.Thread.thread().file_resolver().resolve(path))
+    resolved = str(mi.file_resolver().resolve(path))
     if not os.path.isfile(resolved):
         raise fail(plugin, param, "an existing image file", path)
     try:

@@ -26,13 +26,46 @@ def _externalize(node, folder: str, prefix: str, written: list):
     return node
 
 
+# Mitsuba's XML writer finds a node's tag (bsdf, emitter, ...) from the
+# plugin registry of its C++ plugins and does not know Python plugins: such a
+# node is written as a built-in of the same kind, marked, and renamed after.
+_STAND_INS = {"bsdf": "diffuse", "emitter": "constant", "texture": "uniform", "integrator": "path"}
+_MARK = "relief_python_plugin"
+
+
+def _stand_in(node):
+    from mitsuba_plugins import _registry, plugin_names
+    if isinstance(node, dict):
+        out = {k: _stand_in(v) for k, v in node.items()}
+        if out.get("type") in plugin_names():
+            kind = _registry._BUILDERS[out["type"]][0]
+            out[_MARK] = out["type"]
+            out["type"] = _STAND_INS[kind]
+        return out
+    return node
+
+
+def _restore_python_plugins(xml: str) -> str:
+    import xml.etree.ElementTree as ET
+    root = ET.fromstring(xml)
+    for parent in root.iter():
+        for child in list(parent):
+            if child.tag == "string" and child.get("name") == _MARK:
+                parent.set("type", child.get("value"))
+                parent.remove(child)
+    ET.indent(root, space="    ")
+    return ET.tostring(root, encoding="unicode") + "\n"
+
+
 def export_xml(scene_dict: dict, path: str) -> list[str]:
     """Write ``scene_dict`` to ``path`` (XML) plus its textures; returns the files written."""
     from relief.imageio import atomic_path
     folder = os.path.dirname(os.path.abspath(path))
     written: list[str] = []
-    d = _externalize(scene_dict, folder, "", written)
+    d = _stand_in(_externalize(scene_dict, folder, "", written))
     state = mi.parser.parse_dict(mi.parser.ParserConfig(mi.variant()), d)
+    text = _restore_python_plugins(mi.parser.write_string(state))
     with atomic_path(path) as tmp:
-        mi.parser.write_file(state, tmp)
+        with open(tmp, "w") as f:
+            f.write(text)
     return written + [path]
