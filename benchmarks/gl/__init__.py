@@ -8,7 +8,8 @@ None with ``read=False`` for timing):
 ===================  ==========================================================
 ``shade``            (a) depth test + Lambert shading (point / directional
                      lights, radiometric like Mitsuba's ``direct`` on a
-                     ``diffuse`` BSDF) into RGBA32F colour + depth
+                     ``diffuse`` BSDF) into RGBA32F colour + depth; with
+                     ``distance=True`` also the float32 eye distance
 ``depth``            depth only
 ``stencil``          (b) stencil shadow-volume mask of one light over a depth
                      pre-pass: "zpass", "zfail" or "xor"; stencil state through

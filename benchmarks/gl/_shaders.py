@@ -1,4 +1,5 @@
-"""GLSL 3.30 sources of the reference passes."""
+"""GLSL 3.30 sources of the reference passes. The fragment shaders of the
+lit passes are templates: ``FS_X % {"lambert": lambert(signature)}``."""
 
 MAX_LIGHTS = 8
 
@@ -37,28 +38,28 @@ void main() {
 # `diffuse` BSDF without occluders: L = albedo/pi * I cos / r^2 (point, I in
 # W/sr) or albedo/pi * E cos (directional, E irradiance). A point seen from the
 # back of its (interpolated) normal is black unless two_sided flips the normal.
-LAMBERT = """
-uniform int n_lights;
-uniform vec4 light_pos[%(n)d];   // w = 1: point at xyz; w = 0: directional, xyz = travel direction
+# The light loop is unrolled for the scene's lights (one program per light
+# configuration, as a GL application specialises its shaders; a uniform loop
+# with a per-light type branch ran 2x slower on llvmpipe).
+_LAMBERT_HEAD = """
+uniform vec4 light_pos[%(n)d];   // point: xyz position; directional: xyz unit travel direction
 uniform vec3 light_val[%(n)d];   // intensity (point) or irradiance (directional)
 uniform vec3 albedo;
 uniform vec3 ambient;
 uniform vec3 eye;
 uniform int two_sided;
 
-vec3 lambert_one(int i, vec3 p, vec3 n) {
-    vec3 l; float att;
-    if (light_pos[i].w != 0.0) {
-        vec3 d = light_pos[i].xyz - p;
-        float r2 = dot(d, d);
-        l = d * inversesqrt(r2); att = 1.0 / r2;
-    } else {
-        l = -normalize(light_pos[i].xyz); att = 1.0;
-    }
-    return albedo * (1.0 / 3.14159265358979) * light_val[i] * att * max(dot(n, l), 0.0);
+vec3 point_light(int i, vec3 p, vec3 n) {
+    vec3 d = light_pos[i].xyz - p;
+    float r2 = dot(d, d);
+    return light_val[i] * (max(dot(n, d), 0.0) * inversesqrt(r2) / r2);
 }
 
-// Returns the normal to shade with, or vec3(0) where the surface is seen from behind.
+vec3 directional_light(int i, vec3 n) {
+    return light_val[i] * max(-dot(n, light_pos[i].xyz), 0.0);
+}
+
+// The normal to shade with, or vec3(0) where the surface is seen from behind.
 vec3 facing_normal(vec3 p, vec3 n_in) {
     vec3 n = normalize(n_in);
     if (dot(n, eye - p) <= 0.0) {
@@ -67,22 +68,38 @@ vec3 facing_normal(vec3 p, vec3 n_in) {
     }
     return n;
 }
-""" % {"n": MAX_LIGHTS}
+"""
+
+
+def lambert(signature: str) -> str:
+    """GLSL of ``vec3 lighting(vec3 p, vec3 n)`` (sum over the lights, times
+    albedo / pi) for ``signature``: one letter per light, "p" point,
+    "d" directional."""
+    terms = [f"point_light({i}, p, n)" if c == "p" else f"directional_light({i}, n)"
+             for i, c in enumerate(signature)]
+    body = " + ".join(terms) if terms else "vec3(0.0)"
+    return (_LAMBERT_HEAD % {"n": max(len(signature), 1)}
+            + "vec3 lighting(vec3 p, vec3 n) {\n    return albedo * 0.318309886183791 * (" + body + ");\n}\n")
+
 
 FS_SHADE = """
 #version 330
 in vec3 v_pos;
 in vec3 v_nrm;
 layout(location = 0) out vec4 out_color;
-""" + LAMBERT + """
+%(lambert)s
 void main() {
     vec3 n = facing_normal(v_pos, v_nrm);
     vec3 c = albedo * ambient;
-    if (n != vec3(0.0))
-        for (int i = 0; i < n_lights; ++i) c += lambert_one(i, v_pos, n);
+    if (n != vec3(0.0)) c += lighting(v_pos, n);
     out_color = vec4(c, 1.0);
 }
 """
+
+FS_SHADE_DIST = FS_SHADE.replace(
+    "layout(location = 0) out vec4 out_color;",
+    "layout(location = 0) out vec4 out_color;\nlayout(location = 1) out float out_dist;").replace(
+    "    out_color = vec4(c, 1.0);", "    out_color = vec4(c, 1.0);\n    out_dist = length(v_pos - eye);")
 
 # Two-pass z-buffer shadows: the fragment goes to light clip space and is
 # compared with the light's depth map; (2 pcf + 1)^2 taps average the tests.
@@ -96,7 +113,7 @@ uniform sampler2D shadow_map;
 uniform mat4 light_vp;
 uniform float bias;
 uniform int pcf;
-""" + LAMBERT + """
+%(lambert)s
 float lit_fraction() {
     vec4 q = light_vp * vec4(v_pos, 1.0);
     if (q.w <= 0.0) return 1.0;                      // behind a perspective light
@@ -118,8 +135,7 @@ void main() {
     float s = lit_fraction();
     vec3 n = facing_normal(v_pos, v_nrm);
     vec3 c = albedo * ambient;
-    if (n != vec3(0.0))
-        for (int i = 0; i < n_lights; ++i) c += s * lambert_one(i, v_pos, n);
+    if (n != vec3(0.0)) c += s * lighting(v_pos, n);
     out_color = vec4(c, 1.0);
     out_lit = s;
 }
@@ -143,14 +159,13 @@ uniform int first_layer;
 uniform float kt;
 uniform vec3 ot;
 uniform int filtered;
-""" + LAMBERT + """
+%(lambert)s
 void main() {
     float z = gl_FragCoord.z;
     if (first_layer == 0 && z <= texelFetch(prev_z, ivec2(gl_FragCoord.xy), 0).r) discard;
     vec3 n = facing_normal(v_pos, v_nrm);
     vec3 c = albedo * ambient;
-    if (n != vec3(0.0))
-        for (int i = 0; i < n_lights; ++i) c += lambert_one(i, v_pos, n);
+    if (n != vec3(0.0)) c += lighting(v_pos, n);
     if (filtered != 0) { out_e = vec4(c, 1.0); out_t = vec4(kt * ot, 1.0); }
     else { out_e = vec4((1.0 - kt) * c, 1.0); out_t = vec4(vec3(kt), 1.0); }
     out_z = z;

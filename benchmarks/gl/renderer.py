@@ -11,11 +11,11 @@ import numpy as np
 from . import _gl as G
 from . import _shaders as S
 
-_current: "Renderer | None" = None
+_current: "Renderer | None" = None   # whose GL context is current in this thread
 
 
 def current() -> "Renderer":
-    """The most recently created Renderer (what time_pass finishes by default)."""
+    """The Renderer used last (what time_pass finishes by default)."""
     if _current is None:
         raise RuntimeError("benchmarks.gl: no Renderer created yet")
     return _current
@@ -43,12 +43,14 @@ class Frame:
     seen); ``depth`` window depth in [0, 1] (1 = background; see
     camera.depth_to_distance); ``stencil`` uint8 (counts mod 256); ``lit``
     float32 fraction of shadow-map taps that see the light (-1 = background);
+    ``distance`` float32 distance from the eye (inf = background);
     ``passes`` the number of peeling passes that found a fragment; ``layers``
     per peeled layer (emission, transmittance, depth) when asked for."""
     color: np.ndarray | None = None
     depth: np.ndarray | None = None
     stencil: np.ndarray | None = None
     lit: np.ndarray | None = None
+    distance: np.ndarray | None = None
     passes: int | None = None
     layers: list = field(default_factory=list)
 
@@ -179,11 +181,14 @@ class _Target:
             gl.DrawBuffers(len(buffers), b)
         gl.Viewport(0, 0, self.w, self.h)
 
-    def clear(self, gl, depth=True, stencil=True):
+    def clear(self, gl, depth=True, stencil=True, colors=None):
+        """Clear the colour attachments (indices ``colors``, default all) to
+        their clear values, and depth / stencil."""
         gl.DrawBuffers(self._nbufs, self._bufs)
         gl.ColorMask(1, 1, 1, 1)
         for i, v in enumerate(self._clear):
-            gl.ClearBufferfv(G.COLOR, i, v)
+            if colors is None or i in colors:
+                gl.ClearBufferfv(G.COLOR, i, v)
         bits = 0
         if depth:
             gl.DepthMask(1)
@@ -200,8 +205,10 @@ class _Target:
 class Renderer:
     """A headless OpenGL 3.3+ context on Mesa (llvmpipe when no GPU driver is
     present) with a ``width`` x ``height`` RGBA32F + DEPTH24_STENCIL8
-    framebuffer. llvmpipe reads LP_NUM_THREADS when the context is created:
-    set it before (or measure through benchmarks.gl.Worker)."""
+    framebuffer and an R32F auxiliary colour buffer (shadow-map lit
+    fraction, or the eye distance of ``shade(distance=True)``). llvmpipe
+    reads LP_NUM_THREADS when the context is created: set it before (or
+    measure through benchmarks.gl.Worker)."""
 
     def __init__(self, width: int = 512, height: int = 512, *, libegl: str = "libEGL.so.1"):
         global _current
@@ -216,14 +223,12 @@ class Renderer:
                      "LP_NUM_THREADS": os.environ.get("LP_NUM_THREADS")}
         prog = self.ctx.program
         self.p_depth = prog(vertex_shader=S.VS_DEPTH, fragment_shader=S.FS_DEPTH)
-        self.p_shade = prog(vertex_shader=S.VS_SHADE, fragment_shader=S.FS_SHADE)
-        self.p_smap = prog(vertex_shader=S.VS_SHADE, fragment_shader=S.FS_SHADOWMAP)
-        self.p_peel = prog(vertex_shader=S.VS_SHADE, fragment_shader=S.FS_PEEL)
+        self._progs = {}
         self.p_comp = prog(vertex_shader=S.VS_FULLSCREEN, fragment_shader=S.FS_COMPOSITE)
         self.p_resolve = prog(vertex_shader=S.VS_FULLSCREEN, fragment_shader=S.FS_RESOLVE)
         self._fs_comp = self.ctx.vertex_array(self.p_comp, [])
         self._fs_resolve = self.ctx.vertex_array(self.p_resolve, [])
-        # colour0: RGBA radiance; colour1: shadow-map lit fraction (-1 = background)
+        # colour0: RGBA radiance; colour1: lit fraction or distance (-1 = background)
         self.main = _Target(self, self.width, self.height, [(4, (0, 0, 0, 0)), (1, (-1, 0, 0, 0))])
         self._smaps = {}
         self._peel = None
@@ -242,47 +247,73 @@ class Renderer:
         triangle soup (F, 3, 3|4) with ``faces`` None; ``faces`` (F, 3)
         indices, counter-clockwise seen from the front; ``normals`` (V, 3)
         or None for face normals. ``material``: albedo, kt, ot, filtered."""
+        self._use()
         return Mesh(self, positions, faces, normals, **material)
 
     def finish(self) -> None:
         """glFinish: wait until every pass issued so far has been rasterized."""
+        self._use()
         self.gl.Finish()
 
+    def _use(self):
+        """Make this context current: several Renderers may live in one process."""
+        global _current
+        if _current is not self:
+            self.ctx.mglo.__enter__()
+            _current = self
+
     def _reset_state(self):
+        self._use()
         gl = self.gl
         gl.Disable(G.STENCIL_TEST); gl.Disable(G.CULL_FACE); gl.Disable(G.BLEND)
         gl.Disable(G.DEPTH_CLAMP); gl.Disable(G.POLYGON_OFFSET_FILL); gl.Disable(G.SCISSOR_TEST)
         gl.Enable(G.DEPTH_TEST); gl.DepthFunc(G.LESS); gl.DepthMask(1)
         gl.ColorMask(1, 1, 1, 1); gl.StencilMask(0xFF); gl.FrontFace(G.CCW)
 
-    def _lights(self, prog, lights, eye, ambient, two_sided):
+    _FS = {"shade": S.FS_SHADE, "shade_dist": S.FS_SHADE_DIST, "smap": S.FS_SHADOWMAP, "peel": S.FS_PEEL}
+
+    def _lit(self, kind, lights, eye, ambient, two_sided):
+        """The program of pass ``kind`` specialised to the light types, with
+        the light, eye and ambient uniforms set."""
         lights = list(lights or [])
         if len(lights) > S.MAX_LIGHTS:
             raise ValueError(f"benchmarks.gl: at most {S.MAX_LIGHTS} lights")
+        sig = "".join("p" if isinstance(l, PointLight) else "d" if isinstance(l, DirectionalLight) else "?"
+                      for l in lights)
+        if "?" in sig:
+            raise TypeError(f"benchmarks.gl: lights must be PointLight / DirectionalLight, got {lights!r}")
+        prog = self._progs.get((kind, sig))
+        if prog is None:
+            prog = self._progs[(kind, sig)] = self.ctx.program(
+                vertex_shader=S.VS_SHADE, fragment_shader=self._FS[kind] % {"lambert": S.lambert(sig)})
         pos = np.zeros((S.MAX_LIGHTS, 4), np.float32)
         val = np.zeros((S.MAX_LIGHTS, 3), np.float32)
         for i, l in enumerate(lights):
             if isinstance(l, PointLight):
                 pos[i] = (*l.position, 1.0); val[i] = l.intensity
-            elif isinstance(l, DirectionalLight):
-                pos[i] = (*l.direction, 0.0); val[i] = l.irradiance
             else:
-                raise TypeError(f"benchmarks.gl: not a light: {l!r}")
-        prog["n_lights"].value = len(lights)
-        if "light_pos" in prog:
-            prog["light_pos"].write(pos.tobytes())
-            prog["light_val"].write(val.tobytes())
-        prog["ambient"].value = tuple(float(a) for a in np.broadcast_to(ambient, 3))
-        prog["eye"].value = tuple(float(e) for e in eye)
-        prog["two_sided"].value = int(bool(two_sided))
+                d = np.asarray(l.direction, dtype=np.float64)
+                pos[i] = (*(d / np.linalg.norm(d)), 0.0); val[i] = l.irradiance
+        # The GLSL compiler drops uniforms a shader does not use: set what is there.
+        values = {"ambient": tuple(float(a) for a in np.broadcast_to(ambient, 3)),
+                  "eye": tuple(float(e) for e in eye), "two_sided": int(bool(two_sided))}
+        for k, v in values.items():
+            if k in prog:
+                prog[k].value = v
+        for k, v in (("light_pos", pos), ("light_val", val)):
+            if k in prog:
+                prog[k].write(v[:prog[k].array_length].tobytes())
+        return prog
 
     @staticmethod
     def _meshes(meshes):
         return [meshes] if isinstance(meshes, Mesh) else list(meshes)
 
     def _draw_shaded(self, prog, meshes):
+        has_albedo = "albedo" in prog
         for m in meshes:
-            prog["albedo"].value = tuple(float(a) for a in m.albedo)
+            if has_albedo:
+                prog["albedo"].value = tuple(float(a) for a in m.albedo)
             m.draw(prog)
 
     def _draw_depth(self, meshes, vp):
@@ -313,29 +344,38 @@ class Renderer:
         return out
 
     # ------------------------------------------------------- (a) depth + shade
-    def shade(self, meshes, vp, eye, lights=(), *, ambient=0.0, two_sided=False, read=True) -> Frame | None:
+    def shade(self, meshes, vp, eye, lights=(), *, ambient=0.0, two_sided=False, distance=False,
+              read=True) -> Frame | None:
         """Depth test + Lambert shading of ``meshes`` seen through ``vp`` from
         ``eye`` (world position, for back-face darkening), ``lights`` a list of
         PointLight / DirectionalLight; ``ambient`` RGB adds albedo * ambient.
         Returns Frame(color, depth), or None with ``read=False`` (for timing:
-        then only the rendering is issued)."""
+        then only the rendering is issued). ``distance`` also writes the
+        float32 distance from ``eye`` of the visible point (inf = background)
+        to Frame.distance: the window depth of a 24-bit buffer resolves
+        about 2^-24 z² / near, too coarse far from a close near plane."""
         gl, meshes = self.gl, self._meshes(meshes)
         self._reset_state()
-        self.main.bind(gl, [0])
-        self.main.clear(gl, stencil=False)
-        gl.DrawBuffers(1, self.main._bufs)
-        p = self.p_shade
+        bufs = (0, 1) if distance else (0,)
+        self.main.bind(gl, list(bufs))
+        self.main.clear(gl, stencil=False, colors=bufs)
+        self.main.bind(gl, list(bufs))
+        p = self._lit("shade_dist" if distance else "shade", lights, eye, ambient, two_sided)
         p["vp"].write(_mat(vp))
-        self._lights(p, lights, eye, ambient, two_sided)
         self._draw_shaded(p, meshes)
-        return self._read(color=True, depth=True) if read else None
+        if not read:
+            return None
+        fr = self._read(color=True, depth=True, lit=distance)
+        if distance:
+            fr.distance, fr.lit = np.where(fr.lit < 0, np.inf, fr.lit), None
+        return fr
 
     def depth(self, meshes, vp, *, read=True) -> Frame | None:
         """Depth only (colour writes off): Frame(depth)."""
         gl = self.gl
         self._reset_state()
         self.main.bind(gl)
-        self.main.clear(gl, stencil=False)
+        self.main.clear(gl, stencil=False, colors=())
         gl.ColorMask(0, 0, 0, 0)
         self._draw_depth(self._meshes(meshes), vp)
         return self._read(depth=True) if read else None
@@ -397,7 +437,7 @@ class Renderer:
         gl = self.gl
         self._reset_state()
         self.main.bind(gl)
-        self.main.clear(gl)
+        self.main.clear(gl, colors=())
         gl.ColorMask(0, 0, 0, 0)
         self._draw_depth(self._meshes(meshes), vp)
         self._volume_mask(volume, vp, method, depth_clamp, two_sided_stencil, depth_func)
@@ -413,11 +453,10 @@ class Renderer:
         gl, meshes = self.gl, self._meshes(meshes)
         self._reset_state()
         self.main.bind(gl, [0])
-        self.main.clear(gl)
+        self.main.clear(gl, colors=(0,))
         gl.DrawBuffers(1, self.main._bufs)
-        p = self.p_shade
+        p = self._lit("shade", [], eye, ambient, two_sided)
         p["vp"].write(_mat(vp))
-        self._lights(p, [], eye, ambient, two_sided)
         self._draw_shaded(p, meshes)
         for light, volume in lights_volumes:
             self._volume_mask(volume, vp, method, depth_clamp, two_sided_stencil, G.LESS)
@@ -429,8 +468,8 @@ class Renderer:
             gl.Enable(G.BLEND)
             gl.BlendEquation(G.FUNC_ADD)
             gl.BlendFunc(G.ONE, G.ONE)
+            p = self._lit("shade", [light], eye, 0.0, two_sided)
             p["vp"].write(_mat(vp))
-            self._lights(p, [light], eye, 0.0, two_sided)
             self._draw_shaded(p, meshes)
             gl.Disable(G.BLEND)
         return self._read(color=True, depth=True, stencil=True) if read else None
@@ -449,6 +488,7 @@ class Renderer:
         (2 pcf + 1)² texels; outside the map or behind the light counts as lit.
         ``light`` (optional) is shaded times the lit fraction, plus ambient.
         Returns Frame(color, depth, lit)."""
+        self._use()
         gl, meshes = self.gl, self._meshes(meshes)
         sm = self._smaps.get(size)
         if sm is None:
@@ -469,7 +509,7 @@ class Renderer:
         self._reset_state()
         self.main.bind(gl)
         self.main.clear(gl, stencil=False)
-        p = self.p_smap
+        p = self._lit("smap", [light] if light is not None else [], eye, ambient, two_sided)
         p["vp"].write(_mat(vp))
         p["light_vp"].write(_mat(light_vp))
         p["bias"].value = float(bias)
@@ -477,7 +517,6 @@ class Renderer:
         gl.ActiveTexture(G.TEXTURE0)
         gl.BindTexture(G.TEXTURE_2D, sm.depth_tex)
         p["shadow_map"].value = 0
-        self._lights(p, [light] if light is not None else [], eye, ambient, two_sided)
         self._draw_shaded(p, meshes)
         return self._read(color=True, depth=True, lit=True) if read else None
 
@@ -508,20 +547,19 @@ class Renderer:
         layers=[(e, t, z)] with ``read_layers``)."""
         gl = self.gl
         opaque, transparent = self._meshes(opaque), self._meshes(transparent)
+        self._use()
         o, lt, comp = self._peel_targets()
         self._reset_state()
         o.bind(gl)
         o.clear(gl, stencil=False)
-        p = self.p_shade
+        p = self._lit("shade", lights, eye, ambient, two_sided)
         p["vp"].write(_mat(vp))
-        self._lights(p, lights, eye, ambient, two_sided)
         self._draw_shaded(p, opaque)
         for c in comp:
             c.bind(gl)
             c.clear(gl, depth=False, stencil=False)
-        pp = self.p_peel
+        pp = self._lit("peel", lights, eye, ambient, two_sided)
         pp["vp"].write(_mat(vp))
-        self._lights(pp, lights, eye, ambient, two_sided)
         pp["prev_z"].value = 0
         if self._query is None:
             self._query = self.ctx.query(samples=True)

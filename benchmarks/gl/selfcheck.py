@@ -110,7 +110,18 @@ def check_depth_plane(r):
     dist = gl.depth_to_distance(fr.depth, vp, eye)
     err = np.abs(dist / (d / np.abs(dirs[..., 2])) - 1).max()
     ok = err_win <= 2 ** -23 and err <= 1e-5 and np.all(fr.color[..., 3] == 1)
-    return ok, f"window depth error {err_win:.1e}, distance rel. error {err:.1e}"
+    # Mitsuba's default clip range 0.01 .. 1e4 and a plane 50 away: the depth
+    # buffer is coarse there, shade(distance=True) is not. A second Renderer
+    # in this process: the contexts switch (r is used again afterwards).
+    rr = gl.Renderer(w, h)
+    vp2 = gl.perspective(60, w / h, 0.01, 1e4) @ gl.look_at(eye, (0, 0, -1), (0, 1, 0))
+    fr2 = rr.shade(rr.mesh(*_quad(-500, 500, -500, 500, -50.0)), vp2, eye, [], distance=True)
+    exp2 = 50.0 / np.abs(dirs[..., 2])
+    e_depth = np.abs(gl.depth_to_distance(fr2.depth, vp2, eye) / exp2 - 1).max()
+    e_dist = np.abs(fr2.distance / exp2 - 1).max()
+    ok &= e_dist <= 1e-6 < e_depth
+    return ok, (f"window depth error {err_win:.1e}, distance rel. error {err:.1e}; at 50 with near 0.01: "
+                f"from depth {e_depth:.1e}, Frame.distance {e_dist:.1e}")
 
 
 def _lambert_expected(p, n, albedo, lights):
@@ -451,7 +462,7 @@ def check_mitsuba(r):
     lights = gl.lights_from_mitsuba(scene)
     rr = gl.Renderer(w, h) if (r.width, r.height) != (w, h) else r
     meshes = [rr.mesh(d["positions"], d["faces"], d["normals"], albedo=d["albedo"]) for d in items]
-    fr = rr.shade(meshes, vp, eye, lights)
+    fr = rr.shade(meshes, vp, eye, lights, distance=True)
     dist = gl.depth_to_distance(fr.depth, vp, eye)
     # Mitsuba ray casts at pixel centres
     ys, xs = np.mgrid[0:h, 0:w]
@@ -474,6 +485,7 @@ def check_mitsuba(r):
     cov_bad = int(((fr.color[..., 3] > 0) != hit)[interior].sum())
     both = interior & hit
     derr = float(np.abs(dist[both] / t[both] - 1).max())
+    derr2 = float(np.abs(fr.distance[both] / t[both] - 1).max())
     # radiance: unshadowed interior pixels
     p = si.p
     unshadowed = np.ones(h * w, bool)
@@ -495,8 +507,8 @@ def check_mitsuba(r):
     img = sum(np.array(mi.render(load([k]), spp=64, seed=1))[..., :3] for k in emitters)
     ref = fr.color[..., :3]
     rel = np.abs(img - ref)[unshadowed] / np.maximum(ref[unshadowed], 1e-2)
-    ok = cov_bad == 0 and derr <= 1e-4 and np.median(rel) <= 2e-3 and rel.max() <= 2e-2
-    return ok, (f"coverage {cov_bad} wrong of {int(interior.sum())}, distance rel. error {derr:.1e}, "
+    ok = cov_bad == 0 and derr <= 1e-4 and derr2 <= 1e-5 and np.median(rel) <= 2e-3 and rel.max() <= 2e-2
+    return ok, (f"coverage {cov_bad} wrong of {int(interior.sum())}, distance rel. error {derr:.1e} (Frame.distance {derr2:.1e}), "
                 f"radiance rel. error median {np.median(rel):.1e} max {rel.max():.1e} on {int(unshadowed.sum())} pixels")
 
 

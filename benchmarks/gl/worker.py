@@ -38,8 +38,8 @@ def _swap(obj, table):
 
 
 class Worker:
-    """``Worker(threads=2, width=512, height=512)``: a child process with
-    LP_NUM_THREADS=threads and a Renderer of that size. ``threads=None``
+    """``Worker(threads=2, width=512, height=512, **renderer_kwargs)``: a
+    child process with LP_NUM_THREADS=threads and a Renderer of that size. ``threads=None``
     leaves llvmpipe's default (one thread per core). Use as a context manager
     or call :meth:`close`.
 
@@ -51,7 +51,7 @@ class Worker:
     - ``w.info`` -> the child's GL renderer string and LP_NUM_THREADS.
     """
 
-    def __init__(self, threads: int | None = None, width: int = 512, height: int = 512):
+    def __init__(self, threads: int | None = None, width: int = 512, height: int = 512, **renderer_kwargs):
         env = dict(os.environ)
         if threads is None:
             env.pop("LP_NUM_THREADS", None)
@@ -62,7 +62,7 @@ class Worker:
         self._p = subprocess.Popen([sys.executable, "-m", "benchmarks.gl._child"], cwd=root, env=env,
                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         self.threads = threads
-        self.info = self._rpc("__init__", (width, height), {})
+        self.info = self._rpc("__init__", (width, height), renderer_kwargs)
 
     def _rpc(self, name, args, kwargs):
         if self._p is None:
@@ -132,7 +132,7 @@ def _serve():
             if name == "exit":
                 value = None
             elif name == "__init__":
-                r = R.Renderer(*args)
+                r = R.Renderer(*args, **kwargs)
                 value = r.info
             elif name == "call":
                 method, margs = args
