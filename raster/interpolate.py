@@ -87,6 +87,12 @@ def _xform_normal(Minv, v):
 def gbuffer(data, valid, tri, o, d, fallback_t=None) -> GBuffer:
     """Attributes of triangle ``tri`` (UInt32 per sample, ``valid`` mask) along
     rays (``o``, unit ``d``)."""
+    if data.triangle_count == 0:
+        n = dr.width(valid)
+        z3, z2 = dr.zeros(mi.Vector3f, n), dr.zeros(mi.Point2f, n)
+        return GBuffer(valid=mi.Bool(valid), tri=tri, part=dr.zeros(mi.UInt32, n), o=o, d=d,
+                       t=dr.full(mi.Float, dr.inf, n), p=mi.Point3f(o), ng=z3, n=z3, uv=z2,
+                       dp_du=z3, dp_dv=z3, bary=z2)
     i0 = dr.gather(mi.UInt32, data.faces[0], tri, valid)
     i1 = dr.gather(mi.UInt32, data.faces[1], tri, valid)
     i2 = dr.gather(mi.UInt32, data.faces[2], tri, valid)

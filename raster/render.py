@@ -58,6 +58,9 @@ def _check_variant():
     v = mi.variant()
     if v is None:
         raise ReliefError("raster: no Mitsuba variant is active (mitsuba_plugins.register() sets one)")
+    if not v.startswith(("llvm_", "cuda_")):
+        raise ReliefError(f"raster: variant {v!r} is not supported; the rasterizer needs a JIT "
+                          "variant (llvm_ad_rgb, cuda_ad_rgb, ...)")
     if mi.is_spectral or "polarized" in v:
         raise ReliefError(f"raster: variant {v!r} is not supported; use an RGB or mono variant "
                           "(llvm_ad_rgb, cuda_ad_rgb, ...)")

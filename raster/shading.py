@@ -119,10 +119,10 @@ def surface_interaction(gb, data) -> mi.SurfaceInteraction3f:
     return si
 
 
-def _lattice(k: int, count: int):
-    # Rank-1 lattice with the Fibonacci-like generator (1, round(count / phi)).
+def _lattice_generator(count: int):
+    # Rank-1 lattice (k/count, k*g/count) with the Fibonacci-like generator g ~ count/phi.
     g = max(1, int(round(count / ((1 + 5 ** 0.5) / 2))))
-    return (k + 0.5) / count, ((k * g) % count + 0.5) / count
+    return dr.opaque(mi.UInt32, g)
 
 
 def background(data, d, active) -> mi.Spectrum:
@@ -142,6 +142,8 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, visibi
     if mode not in MODES:
         raise ReliefError(f"raster: shading: expected one of {', '.join(MODES)}, got {mode!r}")
     valid = gb.valid
+    if not data.parts:
+        return background(data, gb.d, ~valid)
     si = surface_interaction(gb, data)
     bsdf = si.shape.bsdf()
     emitter = si.shape.emitter()
@@ -158,53 +160,69 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, visibi
     n_sh = si.sh_frame.n
     n_view = dr.select(toward_viewer, n_sh, -n_sh)
     lit_side = valid & (toward_viewer | two_sided)
+    op = lambda x: dr.opaque(mi.Float, float(x))    # constants as opaque: no recompiles
     if mode == "phong":
         phong = phong or Phong()
         phong.check()
-        result += _spectrum(phong.ambient) * phong.ka * odiff
-        c1, c2, c3 = (float(x) for x in phong.attenuation)
-        os_ = _spectrum(phong.specular)
+        result += _spectrum(phong.ambient) * op(phong.ka) * odiff
+        consts = {"c": [op(x) for x in phong.attenuation], "kd": op(phong.kd), "ks": op(phong.ks),
+                  "n": op(phong.exponent), "os": _spectrum(phong.specular)}
     ctx = mi.BSDFContext()
     if sample_index is None:
         sample_index = dr.arange(mi.UInt32, dr.width(valid))
 
-    for light in data.lights:
-        for k in range(light.samples):
-            if light.samples == 1:
-                u = mi.Point2f(0.5, 0.5)
+    def term(light, k, u):
+        """Contribution of sample ``u`` of ``light`` (without the 1/samples weight)."""
+        ds, w = light.emitter.sample_direction(si, u, valid)
+        active = valid & (ds.pdf > 0)
+        L = ds.d
+        if mode == "lambert":
+            n_eff = dr.select(two_sided, n_view, n_sh)
+            cos_o = dr.maximum(dr.dot(n_eff, L), 0.0)
+            c = dr.select(active & lit_side, odiff * (cos_o * (1.0 / math.pi)) * w, 0.0)
+        elif mode == "bsdf":
+            c = dr.select(active, bsdf.eval(ctx, si, si.to_local(L), active) * w, 0.0)
+        else:  # phong, the lecture's model
+            if light.kind == "point":
+                dist = ds.dist
+                ip = w * dist * dist
+                c1, c2, c3 = consts["c"]
+                fatt = dr.minimum(dr.rcp(c1 + c2 * dist + c3 * dist * dist), 1.0)
             else:
-                lu, lv = _lattice(k, light.samples)
-                ru = mi.sample_tea_float32(sample_index, mi.UInt32(2 * light.index))
-                rv = mi.sample_tea_float32(sample_index, mi.UInt32(2 * light.index + 1))
-                u = mi.Point2f(dr.fmod(lu + ru, 1.0), dr.fmod(lv + rv, 1.0))
-            ds, w = light.emitter.sample_direction(si, u, valid)
-            active = valid & (ds.pdf > 0)
-            S = 1.0 if visibility is None else visibility(light, k, si, ds)
-            scale = 1.0 / light.samples
-            L = ds.d
-            if mode == "lambert":
-                n_eff = dr.select(two_sided, n_view, n_sh)
-                cos_o = dr.maximum(dr.dot(n_eff, L), 0.0)
-                c = odiff * (cos_o * (1.0 / math.pi)) * w
-                c = dr.select(active & lit_side, c, 0.0)
-            elif mode == "bsdf":
-                wo = si.to_local(L)
-                c = bsdf.eval(ctx, si, wo, active) * w
-                c = dr.select(active, c, 0.0)
-            else:  # phong
-                if light.kind == "point":
-                    dist = ds.dist
-                    ip = w * dist * dist
-                    fatt = dr.minimum(dr.rcp(c1 + c2 * dist + c3 * dist * dist), 1.0)
-                else:
-                    ip, fatt = w, 1.0
-                ndl = dr.dot(n_view, L)
-                H = dr.normalize(L - gb.d)
-                ndh = dr.maximum(dr.dot(n_view, H), 0.0)
-                spec = dr.select(ndl > 0, dr.power(ndh, phong.exponent), 0.0)
-                c = fatt * ip * (phong.kd * odiff * dr.maximum(ndl, 0.0) + phong.ks * os_ * spec)
-                c = dr.select(active, c, 0.0)
-            result += c * (S * scale)
+                ip, fatt = w, 1.0
+            ndl = dr.dot(n_view, L)
+            H = dr.normalize(L - gb.d)
+            ndh = dr.maximum(dr.dot(n_view, H), 0.0)
+            spec = dr.select(ndl > 0, dr.power(ndh, consts["n"]), 0.0)
+            c = fatt * ip * (consts["kd"] * odiff * dr.maximum(ndl, 0.0) + consts["ks"] * consts["os"] * spec)
+            c = dr.select(active, c, 0.0)
+        if visibility is not None:
+            c = c * visibility(light, k, si, ds)
+        return c
+
+    # Delta lights: one term each, fused into one kernel.
+    for light in data.lights:
+        if light.samples == 1:
+            result += term(light, 0, mi.Point2f(0.5, 0.5))
+    # Sampled lights: one kernel per sample, identical up to opaque constants
+    # (compiled once, however many samples).
+    sampled = [light for light in data.lights if light.samples > 1]
+    if sampled:
+        dr.eval(si, odiff, result, two_sided, lit_side, n_view)
+    for light in sampled:
+        K = light.samples
+        g = _lattice_generator(K)
+        ru = mi.sample_tea_float32(sample_index, mi.UInt32(2 * light.index))
+        rv = mi.sample_tea_float32(sample_index, mi.UInt32(2 * light.index + 1))
+        inv_k = dr.opaque(mi.Float, 1.0 / K)
+        for k in range(K):
+            kk = dr.opaque(mi.UInt32, k)
+            # rank-1 lattice point k of K, Cranley-Patterson rotated per sample
+            su = (mi.Float(kk) + 0.5) * inv_k + ru
+            sv = (mi.Float((kk * g) % K) + 0.5) * inv_k + rv
+            u = mi.Point2f(su - dr.floor(su), sv - dr.floor(sv))
+            result += term(light, k, u) * inv_k
+            dr.eval(result)
     result = dr.select(valid, result, background(data, gb.d, ~valid))
     # Guard against NaN/inf from degenerate input (zero-area uv, NaN parameters).
     finite = dr.isfinite(result[0]) & dr.isfinite(result[1]) & dr.isfinite(result[2]) \
