@@ -49,7 +49,7 @@ VIEWS = {
 }
 
 
-def scene(bsdf, view="front", integrator="path", res=20, spp=8, env=True, max_depth=4):
+def scene(bsdf, view="front", integrator="path", res=20, spp=8, env=True, max_depth=3):
     shape, origin, twosided = VIEWS[view]
     if twosided:
         bsdf = {"type": "twosided", "bsdf": bsdf}

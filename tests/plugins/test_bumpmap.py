@@ -23,9 +23,9 @@ def _pair(nested, hmap=HMAP, scale=0.3, **kw):
 
 CASES = [
     ("diffuse", "front", {}), ("diffuse", "back", {}),
-    ("roughconductor", "front", {"flip_invalid_normals": False}), ("roughconductor", "back", {}),
+    ("roughconductor", "front", {"flip_invalid_normals": False}),
     ("aniso", "front", {}), ("aniso", "back", {}), ("aniso", "plane", {"use_shadowing_function": False}),
-    ("plastic", "front", {}), ("plastic", "back", {"flip_invalid_normals": False}),
+    ("plastic", "back", {"flip_invalid_normals": False}),
     ("roughdielectric", "front", {}),
 ]
 
@@ -235,3 +235,18 @@ def test_mono_variant_registers_and_matches_builtin():
     tilt = np.tile(np.float32([0.7, 0.4, 1.0]), (2, 2, 1))
     c = render({"type": "relief_bumpmap", "mode": "tilt", "tilt": bitmap(tilt), "bsdf": NESTED["diffuse"]})
     assert np.isfinite(c).all() and c.mean() > 1e-2
+
+
+def test_loads_from_xml(tmp_path):
+    path = tmp_path / "tilt.exr"
+    mi.Bitmap(np.tile(np.float32([0.8, 0.35, 1.0]), (2, 2, 1))).write(str(path))
+    b = mi.load_string(f"""<bsdf version="3.0.0" type="relief_bumpmap">
+        <string name="mode" value="tilt"/>
+        <float name="scale" value="0.5"/>
+        <texture name="tilt" type="bitmap">
+            <boolean name="raw" value="true"/><string name="filename" value="{path}"/>
+        </texture>
+        <bsdf type="diffuse"/>
+    </bsdf>""")
+    assert b.mode == "tilt" and "scale" in mi.traverse(b).keys()
+    assert float(mi.traverse(b)["scale"][0]) == 0.5

@@ -12,7 +12,7 @@ NESTED = {"type": "roughplastic", "alpha": 0.3}
 SCALE = 0.15
 
 
-def _routes(res):
+def _routes(res, keys=("height", "builtin", "tilt", "normal", "flat")):
     d = smooth_height(res)
     tilt, tilt_scale = maps.displacement_to_tilt(d, scale=SCALE, uv_size=(2, 2))
     nmap = maps.displacement_to_normalmap(d, scale=SCALE, uv_size=(2, 2))
@@ -24,7 +24,7 @@ def _routes(res):
         "normal": {"type": "relief_normalmap", "normalmap": bitmap(nmap), "bsdf": NESTED},
         "flat": NESTED,
     }
-    return {k: np.array(mi.render(plane_scene(b, res=32), seed=1)) for k, b in bsdfs.items()}
+    return {k: np.array(mi.render(plane_scene(bsdfs[k], res=32), seed=1)) for k in keys}
 
 
 def test_three_routes_render_the_same_surface():
@@ -44,7 +44,7 @@ def test_three_routes_render_the_same_surface():
 
 
 def test_route_difference_shrinks_with_resolution():
-    coarse, fine = _routes(32), _routes(128)
+    coarse, fine = _routes(32, ("height", "tilt")), _routes(128, ("height", "tilt"))
     e_coarse = np.abs(coarse["height"] - coarse["tilt"]).mean()
     e_fine = np.abs(fine["height"] - fine["tilt"]).mean()
     assert e_fine < 0.35 * e_coarse     # measured 6.2e-5 vs 3.1e-4

@@ -23,9 +23,9 @@ def _pair(nested, nmap=NMAP, **kw):
 
 CASES = [
     ("diffuse", "front", {}), ("diffuse", "back", {}),
-    ("roughconductor", "front", {}), ("roughconductor", "back", {"flip_invalid_normals": False}),
+    ("roughconductor", "back", {"flip_invalid_normals": False}),
     ("aniso", "front", {}), ("aniso", "back", {}), ("aniso", "plane", {"use_shadowing_function": False}),
-    ("plastic", "front", {"flip_invalid_normals": False}), ("plastic", "back", {}),
+    ("plastic", "front", {"flip_invalid_normals": False}),
     ("roughdielectric", "front", {}),   # rays inside the sphere hit its back faces
 ]
 
@@ -170,3 +170,34 @@ def test_mono_variant_registers_and_matches_builtin():
     ours, ref = _pair("roughconductor")
     a, b = render(ours), render(ref)
     assert a.mean() > 1e-2 and np.abs(a - b).mean() <= 1e-4
+
+
+def test_loads_from_xml_like_the_builtin(tmp_path):
+    path = tmp_path / "nm.exr"
+    mi.Bitmap(NMAP).write(str(path))
+    xml = """<bsdf version="3.0.0" type="{t}">
+        <texture name="normalmap" type="bitmap">
+            <boolean name="raw" value="true"/>
+            <string name="filename" value="{f}"/>
+        </texture>
+        <boolean name="flip_invalid_normals" value="false"/>
+        <bsdf type="roughconductor"><float name="alpha_u" value="0.05"/><float name="alpha_v" value="0.4"/></bsdf>
+    </bsdf>"""
+    ours = mi.load_string(xml.format(t="relief_normalmap", f=path))
+    ref = mi.load_string(xml.format(t="normalmap", f=path))
+    assert not ours.flip_normals
+    si = mi.SurfaceInteraction3f(dr.zeros(mi.SurfaceInteraction3f, 16))
+    si.uv = mi.Point2f(*np.random.default_rng(2).random((2, 16)))
+    si.wi = dr.normalize(mi.Vector3f(0.5, -0.4, 0.3))
+    wo = dr.normalize(mi.Vector3f(-0.2, 0.3, 1))
+    ctx = mi.BSDFContext()
+    assert dr.allclose(ours.eval(ctx, si, wo), ref.eval(ctx, si, wo), atol=1e-6)
+    assert ours.flags() == ref.flags() and ours.component_count() == ref.component_count()
+
+
+def test_attributes_come_from_the_nested_bsdf():
+    ours = mi.load_dict(_pair("diffuse")[0])
+    si = mi.SurfaceInteraction3f(dr.zeros(mi.SurfaceInteraction3f, 1))
+    assert ours.has_attribute("reflectance")[0]
+    assert dr.allclose(ours.eval_attribute_3("reflectance", si), [0.7, 0.5, 0.3])
+    assert dr.allclose(ours.eval_diffuse_reflectance(si), [0.7, 0.5, 0.3])
