@@ -1,0 +1,74 @@
+"""``relief raster SCENE -o out.exr``: rasterize with raster.render, write EXR + PNG preview.
+
+The EXR holds the colour as R, G, B and each requested AOV as its own layer
+(``depth.Y``, ``normal.X/Y/Z``, ``uv.U/V``, ``shape_index.Y``); the PNG preview
+beside it shows the colour.  Files are written atomically (relief.imageio).
+"""
+from __future__ import annotations
+
+import os
+
+from .scene_args import add_scene_args, load_scene
+
+AOVS = {"depth": "Y", "normal": "XYZ", "uv": "UV", "shape_index": "Y"}
+
+
+def add_parser(sub):
+    p = sub.add_parser("raster", help="rasterize a scene (Dr.Jit rasterizer) into an EXR and a PNG preview")
+    add_scene_args(p)
+    p.add_argument("-o", "--output", default="out/raster.exr",
+                   help="output .exr (a .png preview is written beside it) or .png")
+    p.add_argument("--spp", type=int, default=1, help="samples per pixel, a square: 1, 4, 9, 16, ... (default 1)")
+    p.add_argument("--aov", default="", help="comma-separated extra layers: " + ", ".join(AOVS))
+    p.add_argument("--shading", default="lambert", help="lambert (default), bsdf, phong or albedo")
+    p.add_argument("--sensor", type=int, default=0, help="index of the scene's sensor (default 0)")
+    p.add_argument("--cull", default=None, choices=("back", "front"), help="face culling (default none)")
+    p.set_defaults(func=run)
+
+
+def _parse_aovs(spec: str) -> list[str]:
+    from mitsuba_plugins import ReliefError
+    names = [a.strip() for a in spec.split(",") if a.strip()]
+    for a in names:
+        if a not in AOVS:
+            raise ReliefError(f"--aov: unknown AOV {a!r}; expected a comma-separated list of {', '.join(AOVS)}")
+    return list(dict.fromkeys(names))
+
+
+def write_layers(path: str, color, layers: dict) -> list[str]:
+    """One EXR with R, G, B and the named layers, plus a PNG preview of the colour."""
+    import numpy as np
+    import OpenEXR
+
+    from .imageio import atomic_path, write_image, write_png
+    if not layers:
+        return write_image(path, color)
+    if not path.lower().endswith(".exr"):
+        from mitsuba_plugins import ReliefError
+        raise ReliefError(f"{path}: AOV layers need an .exr output")
+    channels = {"RGB": np.ascontiguousarray(color, dtype=np.float32)}
+    for name, arr in layers.items():
+        arr = np.asarray(arr, dtype=np.float32)
+        arr = arr[..., None] if arr.ndim == 2 else arr
+        for i, c in enumerate(AOVS[name]):
+            channels[f"{name}.{c}"] = np.ascontiguousarray(arr[..., i])
+    with atomic_path(path) as tmp:
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                     channels).write(tmp)
+    preview = os.path.splitext(path)[0] + ".png"
+    write_png(preview, color)
+    return [path, preview]
+
+
+def run(args):
+    from mitsuba_plugins import ReliefError
+    aovs = _parse_aovs(args.aov)
+    if args.spp < 1:
+        raise ReliefError(f"--spp: expected a positive square number, got {args.spp}")
+    scene = load_scene(args.scene, args.variant)
+    import raster
+    frame = raster.render(scene, spp=args.spp, shading=args.shading, sensor=args.sensor, cull=args.cull)
+    out = frame.numpy()
+    layers = {a: out[a] for a in aovs}
+    for path in write_layers(args.output, out["color"], layers):
+        print(path)
