@@ -63,6 +63,19 @@ Use from a benchmark (``benchmarks/bench_raster.py``)::
             ours, ref = gl.time_against(lambda: render_ours(), w, "shade", mw, vp, eye, lights)
         rows.append((f"shade 512^2 {len(faces)} tris, {n} thr", ours, ref))
 
+The other passes, same pattern (``w.time(name, ...)`` or ``r.name(...)``)::
+
+    fr = r.stencil([floor, occluder], volume, vp, "zfail")   # volume: r.mesh((V, 4) or (F, 3, 4))
+    fr.stencil                                               # (H, W) uint8, counts mod 256
+    fr = r.shadow_volume_frame(meshes, vp, eye, [(light, volume)], "zfail", ambient=0.1)
+    fr = r.shadow_map(meshes, vp, eye, light_vp, light, size=2048, bias=1e-3, back_faces=True, pcf=1)
+    fr.lit                                                   # (H, W) in [0, 1], -1 = background
+    fr = r.depth_peel(opaque, [r.mesh(p, f, n, albedo=c, kt=0.5)], vp, eye, lights, layers=8)
+    fr.color, fr.passes
+
+Test meshes: ``gl.sphere(n_triangles)`` -> (positions, faces, normals),
+``gl.box(lo, hi)`` -> (positions, faces).
+
 ``render_ours`` must wait for its result itself (``dr.eval`` + ``dr.sync_thread``
 or a numpy conversion); the GL side is finished with glFinish and, with
 ``read=False``, not read back (pass ``read=True`` to time the read-back too).
@@ -78,12 +91,14 @@ import time
 from .camera import depth_to_distance, from_mitsuba_sensor, look_at, orthographic, perspective, pixel_rays
 from .renderer import DirectionalLight, Frame, Mesh, PointLight, Renderer, current
 from .scene import lights_from_mitsuba, meshes_from_mitsuba
+from .shapes import box, sphere
 from .worker import MeshRef, Worker
 
 __all__ = [
     "Renderer", "Mesh", "Frame", "PointLight", "DirectionalLight", "Worker", "MeshRef",
     "time_pass", "time_against", "perspective", "orthographic", "look_at", "pixel_rays",
     "depth_to_distance", "from_mitsuba_sensor", "meshes_from_mitsuba", "lights_from_mitsuba",
+    "sphere", "box",
 ]
 
 

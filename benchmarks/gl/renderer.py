@@ -67,10 +67,11 @@ class Mesh:
 
     Material (used by the shading passes): ``albedo`` RGB; for depth peeling
     ``kt`` the transmission coefficient, ``ot`` the filter colour and
-    ``filtered`` (False: interpolated transparency, True: filtered)."""
+    ``filtered`` (False: interpolated transparency, True: filtered).
+    ``shape_index`` is only carried along (meshes_from_mitsuba sets it)."""
 
     def __init__(self, r: "Renderer", positions, faces=None, normals=None, *,
-                 albedo=(0.8, 0.8, 0.8), kt=0.0, ot=(1.0, 1.0, 1.0), filtered=False):
+                 albedo=(0.8, 0.8, 0.8), kt=0.0, ot=(1.0, 1.0, 1.0), filtered=False, shape_index=None):
         p = np.asarray(positions, dtype=np.float64)
         if p.ndim == 3:                                   # triangle soup (F, 3, 3|4)
             if faces is not None:
@@ -104,6 +105,7 @@ class Mesh:
         self.nrm = ctx.buffer(np.ascontiguousarray(n, dtype=np.float32).tobytes())
         self.ibo = ctx.buffer(np.ascontiguousarray(f, dtype=np.uint32).tobytes())
         self.albedo, self.kt, self.ot, self.filtered = tuple(albedo), float(kt), tuple(ot), bool(filtered)
+        self.shape_index = shape_index
         self._ctx = ctx
         self._vaos = {}
 
@@ -246,7 +248,8 @@ class Renderer:
         homogeneous (w = 0: points at infinity, for shadow volumes) or a
         triangle soup (F, 3, 3|4) with ``faces`` None; ``faces`` (F, 3)
         indices, counter-clockwise seen from the front; ``normals`` (V, 3)
-        or None for face normals. ``material``: albedo, kt, ot, filtered."""
+        or None for face normals. ``material``: albedo, kt, ot, filtered,
+        shape_index (see Mesh)."""
         self._use()
         return Mesh(self, positions, faces, normals, **material)
 

@@ -22,8 +22,8 @@ def meshes_from_mitsuba(scene, default_albedo=(0.5, 0.5, 0.5)) -> list[dict]:
     (V, 3) or None, ``albedo`` (the BSDF's constant ``reflectance`` where it
     has one, else ``default_albedo``), ``shape_index``. Analytic shapes
     (sphere, rectangle, disk) are skipped: tessellate them first.
-    Usage: ``[r.mesh(**d) for d in meshes_from_mitsuba(scene)]`` (drop
-    ``shape_index``), or ``w.mesh(**d)`` on a Worker."""
+    Usage: ``[r.mesh(**d) for d in meshes_from_mitsuba(scene)]``, or
+    ``w.mesh(**d)`` on a Worker."""
     import mitsuba as mi
 
     out = []

@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from benchmarks import gl
+from benchmarks.gl.shapes import box, sphere
 
 INV_PI = 1.0 / np.pi
 
@@ -59,16 +60,6 @@ def _cover(w, h, rect):
 def _ortho_pixels(w, h):
     # world x, y = window pixel coordinates; the eye looks down -z from z = 0
     return gl.orthographic(0, w, 0, h, 0.0, 20.0)
-
-
-def _box(lo, hi):
-    """Closed axis-aligned box, faces counter-clockwise seen from outside."""
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    v = np.array([[lo[0] if i & 1 == 0 else hi[0], lo[1] if i & 2 == 0 else hi[1],
-                   lo[2] if i & 4 == 0 else hi[2]] for i in range(8)])
-    quads = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
-    f = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))])
-    return v, f
 
 
 def _outward(tris, inside, far=1e3):
@@ -206,7 +197,7 @@ def _shadow_scene(r):
     light = np.array([0.2, 3.0, 0.1])
     lo, hi = np.array([-0.5, 1.0, -0.5]), np.array([0.5, 1.2, 0.5])
     floor = (np.array([[-30, 0, 30], [30, 0, 30], [30, 0, -30], [-30, 0, -30]], float), np.array([[0, 1, 2], [0, 2, 3]]))
-    box = _box(lo, hi)
+    box_mesh = box(lo, hi)
     top = np.array([[lo[0], hi[1], lo[2]], [hi[0], hi[1], lo[2]], [hi[0], hi[1], hi[2]], [lo[0], hi[1], hi[2]]])
     inf = np.concatenate([top - light, np.zeros((4, 1))], 1)
     fin = np.concatenate([top, np.ones((4, 1))], 1)
@@ -216,7 +207,7 @@ def _shadow_scene(r):
         tris += [np.stack([fin[i], fin[j], inf[j]]), np.stack([fin[i], inf[j], inf[i]])]
     inside = top.mean(0) + 0.5 * (top.mean(0) - light)
     vol = _outward(np.stack(tris), inside)
-    return light, lo, hi, floor, box, vol
+    return light, lo, hi, floor, box_mesh, vol
 
 
 def _floor_truth(eye, dirs, light, lo, hi, margin):
@@ -242,8 +233,8 @@ def check_shadow_volumes(r):
     lecture's failure case: with the eye inside the volume depth-fail stays
     right while depth-pass goes wrong."""
     w, h = r.width, r.height
-    light, lo, hi, floor, box, vol = _shadow_scene(r)
-    meshes = [r.mesh(*floor), r.mesh(*box)]
+    light, lo, hi, floor, occluder, vol = _shadow_scene(r)
+    meshes = [r.mesh(*floor), r.mesh(*occluder)]
     vm = r.mesh(vol)
     res = []
     cams = (("outside", (0.0, 4.0, 5.0), (0.0, 0.0, 0.0), ("zpass", "zfail", "xor")),
@@ -281,8 +272,8 @@ def check_shadow_map(r):
     depth) against the segment/box tests; once with front faces and a bias,
     once with back faces only and no bias; PCF gives fractions in [0, 1]."""
     w, h = r.width, r.height
-    light, lo, hi, floor, box, _ = _shadow_scene(r)
-    meshes = [r.mesh(*floor), r.mesh(*box)]
+    light, lo, hi, floor, occluder, _ = _shadow_scene(r)
+    meshes = [r.mesh(*floor), r.mesh(*occluder)]
     eye, target = np.array([0.0, 4.0, 5.0]), (0.0, 0.0, 0.0)
     vp = gl.perspective(60, w / h, 0.05, 50) @ gl.look_at(eye, target, (0, 1, 0))
     lvp = gl.perspective(120, 1, 0.5, 10) @ gl.look_at(light, (0, 0, 0), (0, 0, -1))
@@ -461,7 +452,7 @@ def check_mitsuba(r):
     items = gl.meshes_from_mitsuba(scene)
     lights = gl.lights_from_mitsuba(scene)
     rr = gl.Renderer(w, h) if (r.width, r.height) != (w, h) else r
-    meshes = [rr.mesh(d["positions"], d["faces"], d["normals"], albedo=d["albedo"]) for d in items]
+    meshes = [rr.mesh(**d) for d in items]
     fr = rr.shade(meshes, vp, eye, lights, distance=True)
     dist = gl.depth_to_distance(fr.depth, vp, eye)
     # Mitsuba ray casts at pixel centres
@@ -522,20 +513,6 @@ CHECKS = [check_depth_plane, check_lambert, check_stencil_counts, check_shadow_v
 
 
 # ----------------------------------------------------------------- timings
-def sphere(n_triangles: int, radius: float = 1.0):
-    """UV sphere with about ``n_triangles`` triangles: (positions, faces, normals)."""
-    rings = max(int(round(np.sqrt(n_triangles / 4))), 2)
-    segs = max(int(round(n_triangles / (2 * rings))), 3)
-    th = np.linspace(0, np.pi, rings + 1)
-    ph = np.linspace(0, 2 * np.pi, segs + 1)
-    T, P = np.meshgrid(th, ph, indexing="ij")
-    n = np.stack([np.sin(T) * np.cos(P), np.cos(T), -np.sin(T) * np.sin(P)], -1).reshape(-1, 3)
-    idx = np.arange((rings + 1) * (segs + 1)).reshape(rings + 1, segs + 1)
-    a, b, c, d = idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]
-    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-    return n * radius, faces, n
-
-
 def timings(size=512, tris=(2000, 20000), threads=(1, 2), repeat=15):
     """Best time of a size² depth + shading frame (sphere filling most of the
     view, one point and one directional light), per triangle count and
