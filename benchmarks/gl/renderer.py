@@ -537,7 +537,7 @@ class Renderer:
         return self._peel
 
     def depth_peel(self, opaque, transparent, vp, eye, lights=(), *, layers=8, ambient=0.0,
-                   two_sided=True, read=True, read_layers=False) -> Frame | None:
+                   two_sided=True, cull_back_faces=False, read=True, read_layers=False) -> Frame | None:
         """Depth peeling (Everitt 2001) of the ``transparent`` meshes over the
         ``opaque`` ones. The opaque pass renders colour and depth; then each
         pass peels the nearest transparent fragment strictly behind the
@@ -545,8 +545,8 @@ class Renderer:
         front to back (acc += T·e, T *= t with each mesh's kt / ot /
         filtered: see Mesh). Stops after ``layers`` passes or at the first
         pass that finds no fragment (occlusion query). Both faces of a
-        transparent mesh are layers; coplanar fragments at bit-equal depth
-        peel as one. Returns Frame(color, depth of the opaque pass, passes,
+        transparent mesh are layers unless ``cull_back_faces``; coplanar
+        fragments at bit-equal depth peel as one. Returns Frame(color, depth of the opaque pass, passes,
         layers=[(e, t, z)] with ``read_layers``)."""
         gl = self.gl
         opaque, transparent = self._meshes(opaque), self._meshes(transparent)
@@ -577,6 +577,8 @@ class Renderer:
             cur.bind(gl)
             cur.clear(gl, depth=False, stencil=False)
             gl.Enable(G.DEPTH_TEST); gl.DepthFunc(G.LESS); gl.DepthMask(1)
+            if cull_back_faces:
+                gl.Enable(G.CULL_FACE); gl.CullFace(G.BACK)
             prev.textures[2].use(0)
             pp["first_layer"].value = int(k == 0)
             with q:
@@ -602,7 +604,7 @@ class Renderer:
                 out.layers.append((e[..., :3], t[..., :3], z))
             src, dst = comp[k % 2], comp[(k + 1) % 2]
             dst.bind(gl)
-            gl.Disable(G.DEPTH_TEST)
+            gl.Disable(G.DEPTH_TEST); gl.Disable(G.CULL_FACE)
             src.textures[0].use(1); src.textures[1].use(2)
             cur.textures[0].use(3); cur.textures[1].use(4)
             pc = self.p_comp

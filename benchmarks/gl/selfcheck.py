@@ -361,8 +361,9 @@ def check_peel_intersecting(r):
         v = np.cross(n, axis)
         P = np.array([-axis - v, axis - v, axis + v, -axis + v]) * 0.9
         quads.append((P, n, alb, kt))
-    meshes = [r.mesh(P, np.array([[0, 1, 2], [0, 2, 3]]), np.tile(n, (4, 1)), albedo=alb, kt=kt)
-              for P, n, alb, kt in quads]
+    # the second quad is wound clockwise as seen from the eye: a back face for culling
+    meshes = [r.mesh(P, np.array([[0, 2, 1], [0, 3, 2]] if k == 1 else [[0, 1, 2], [0, 2, 3]]),
+                     np.tile(n, (4, 1)), albedo=alb, kt=kt) for k, (P, n, alb, kt) in enumerate(quads)]
     dirs = _rays(eye, target, up, fov, w, h)
     Ln = -L / np.linalg.norm(L)
     hits = []
@@ -391,7 +392,17 @@ def check_peel_intersecting(r):
             exp[y, x] = _composite([(hits[k][2][y, x], np.full(3, hits[k][3])) for _, k in hs], np.full(3, bg))
     fr = r.depth_peel(opaque, meshes, vp, tuple(eye), lights, layers=8)
     err = np.abs(fr.color[..., :3] - exp)[valid].max()
-    return err <= 1e-4 and fr.passes == 3, f"max error {err:.1e} on {int(valid.sum())} pixels, passes {fr.passes}"
+    fc = r.depth_peel(opaque, meshes, vp, tuple(eye), lights, layers=8, cull_back_faces=True)
+    fronts = [0, 2]
+    exp_c = np.empty((h, w, 3))
+    for y in range(h):
+        for x in range(w):
+            hs = sorted((hits[k][0][y, x], k) for k in fronts if np.isfinite(hits[k][0][y, x]))
+            exp_c[y, x] = _composite([(hits[k][2][y, x], np.full(3, hits[k][3])) for _, k in hs], np.full(3, bg))
+    err_c = np.abs(fc.color[..., :3] - exp_c)[valid].max()
+    ok = err <= 1e-4 and fr.passes == 3 and err_c <= 1e-4 and fc.passes == 2
+    return ok, (f"max error {err:.1e} on {int(valid.sum())} pixels, passes {fr.passes}; "
+                f"one quad wound as a back face, culled: {err_c:.1e}, passes {fc.passes}")
 
 
 def check_worker_threads(r):
@@ -513,24 +524,32 @@ CHECKS = [check_depth_plane, check_lambert, check_stencil_counts, check_shadow_v
 
 
 # ----------------------------------------------------------------- timings
-def timings(size=512, tris=(2000, 20000), threads=(1, 2), repeat=15):
-    """Best time of a size² depth + shading frame (sphere filling most of the
-    view, one point and one directional light), per triangle count and
-    llvmpipe thread count; with and without reading colour + depth back."""
+def timings(size=512, tris=(2000, 20000), threads=(1, 2), repeat=25):
+    """Best time of a size² depth + shading frame (sphere filling 57 % of the
+    view, one point and one directional light) per triangle count and
+    llvmpipe thread count, without and with reading colour + depth back; the
+    thread counts run in their own Workers, measured alternately."""
     eye = (0.0, 0.0, 3.0)
     vp = gl.perspective(45, 1, 0.1, 10) @ gl.look_at(eye, (0, 0, 0), (0, 1, 0))
     lights = [gl.PointLight((2.0, 2.0, 3.0), (10, 10, 10)), gl.DirectionalLight((0, -1, -1), (1, 1, 1))]
-    rows = []
-    for n in threads:
-        with gl.Worker(threads=n, width=size, height=size) as w:
-            for nt in tris:
-                p, f, nrm = sphere(nt)
-                m = w.mesh(p, f, nrm)
-                t = w.time("shade", m, vp, eye, lights, repeat=repeat, warmup=3)
-                tr = w.time("shade", m, vp, eye, lights, repeat=repeat, warmup=3, read=True)
-                rows.append((n, len(f), t, tr))
-            info = w.info
-    return rows, info
+    workers = [gl.Worker(threads=n, width=size, height=size) for n in threads]
+    try:
+        rows = []
+        for nt in tris:
+            p, f, nrm = sphere(nt)
+            ms = [w.mesh(p, f, nrm) for w in workers]
+            best = {}
+            for i in range(repeat + 2):
+                for w, m in zip(workers, ms):
+                    for read in (False, True):
+                        t = w.time("shade", m, vp, eye, lights, repeat=1, warmup=0, read=read)
+                        if i >= 2:
+                            best[(w.threads, read)] = min(best.get((w.threads, read), np.inf), t)
+            rows += [(n, len(f), best[(n, False)], best[(n, True)]) for n in threads]
+        return rows, workers[0].info
+    finally:
+        for w in workers:
+            w.close()
 
 
 def main(argv=None) -> int:
@@ -548,8 +567,11 @@ def main(argv=None) -> int:
         failed += not ok
         print(f"  {'ok  ' if ok else 'FAIL'} {chk.__name__[6:]:<20} {detail}  [{time.perf_counter() - t0:.1f} s]")
     if "--timings" in argv:
+        import os
+        load = os.getloadavg()[0]
         rows, info = timings()
-        print(f"llvmpipe 512x512 depth + Lambert frame ({info['renderer']}), best of 15:")
+        print(f"llvmpipe 512x512 depth + Lambert frame ({info['renderer']}), best of 25, "
+              f"{os.cpu_count()} cores, load average {load:.1f}:")
         print(f"  {'threads':>7}  {'triangles':>9}  {'render [ms]':>11}  {'+ read-back [ms]':>16}")
         for n, nt, t, tr in rows:
             print(f"  {n:>7}  {nt:>9}  {t * 1e3:11.2f}  {tr * 1e3:16.2f}")
