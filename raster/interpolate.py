@@ -42,6 +42,7 @@ class GBuffer:
     ``p``      position; ``ng``: geometric normal; ``n``: shading normal
     ``uv``     texture coordinates; ``dp_du``, ``dp_dv``: position derivatives
     ``bary``   (b1, b2) perspective-correct barycentrics (b0 = 1 - b1 - b2)
+    ``sample`` UInt32 sample index of each entry (compacted G-buffers), or None
     ========== ===============================================================
     """
     valid: mi.Bool
@@ -57,6 +58,7 @@ class GBuffer:
     dp_du: mi.Vector3f
     dp_dv: mi.Vector3f
     bary: mi.Point2f
+    sample: object = None
 
 
 def _safe_normalize(v, fallback):

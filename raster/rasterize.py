@@ -273,6 +273,9 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
     depth = dr.rcp(inv_z)
     frags = Fragments(sample=target.sample_index(gx, gyf), tri=tid, depth=depth,
                       front=dr.gather(mi.Bool, front, tri_local))
+    # Materialize the stream: consumers (depth test, stencil counts) scatter
+    # from it, and an atomic scatter fused into this kernel runs 2x slower.
+    dr.eval(frags.sample, frags.tri, frags.depth, frags.front)
     return frags
 
 

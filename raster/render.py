@@ -89,7 +89,10 @@ def sample_rays(data, target: Target, samples=None, c=None):
 
 
 def gbuffer_pass(data, target: Target, zbuf, c=None) -> interpolate.GBuffer:
-    """Per-sample attributes of the visible triangles in ``zbuf``."""
+    """Per-sample attributes of the visible triangles in ``zbuf`` (every sample
+    of ``target``; ``gb.valid`` marks the covered ones).  Compacting to the
+    covered samples first (dr.compress) measured slower: the background lanes
+    are cheap, the scatter back is not."""
     valid, tri, z = rasterize.resolve(zbuf)
     o, d = sample_rays(data, target, c=c)
     # Fallback distance where the ray/triangle solve degenerates: camera z over
@@ -156,6 +159,7 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     color = _shading.shade(gb, data, shading, phong=phong, visibility=visibility)
     color = resolve_samples(target, color)
     rep = _representative(target)
+    # AOVs: the representative sample of each pixel
     valid = dr.gather(mi.Bool, gb.valid, rep)
     depth = dr.gather(mi.Float, gb.t, rep)
     normal = dr.select(valid, dr.gather(mi.Vector3f, gb.n, rep), 0.0)

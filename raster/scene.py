@@ -94,7 +94,7 @@ class SceneData:
     ``faces``          three mi.UInt32 arrays (global vertex indices) per triangle
     ``face_part``      mi.UInt32, the part of each triangle
     ``part_*``         per-part arrays: ``scene_index`` (Int32), ``shape``
-                       (mi.ShapePtr), ``smooth``/``flip`` (Bool), ``kind``
+                       (mi.ShapePtr), ``smooth``/``flip``/``two_sided`` (Bool), ``kind``
                        (UInt32), ``to_world``/``to_object`` (mi.Matrix4f)
     ``lights``         list of :class:`Light` (scene.emitters() order)
     ``environment``    the scene's infinite emitter drawn as background, or None
@@ -114,10 +114,12 @@ class SceneData:
     part_kind: mi.UInt32
     part_to_world: mi.Matrix4f
     part_to_object: mi.Matrix4f
+    part_two_sided: mi.Bool = None
     lights: list = field(default_factory=list)
     environment: object = None
     parts: list = field(default_factory=list)
     shape_count: int = 0
+    has_surface_emitters: bool = False
 
     @property
     def triangle_count(self) -> int:
@@ -305,6 +307,11 @@ def _instance_group_name(instance) -> str | None:
     return m.group(1) if m else None
 
 
+def _two_sided(shape) -> bool:
+    bsdf = shape.bsdf()
+    return bsdf is not None and bool(int(bsdf.flags()) & int(mi.BSDFFlags.BackSide))
+
+
 def _light_kind(emitter) -> str:
     flags = int(emitter.flags())
     F = mi.EmitterFlags
@@ -374,5 +381,7 @@ def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
         part_shape=mi.ShapePtr([p.shape for p in b.parts]),
         part_smooth=mi.Bool(b.smooth), part_flip=mi.Bool(b.flip), part_kind=mi.UInt32(b.kind),
         part_to_world=mats(b.to_world), part_to_object=mats(b.to_object),
-        lights=lights, environment=scene.environment(), parts=b.parts, shape_count=len(shapes))
+        part_two_sided=mi.Bool([_two_sided(p.shape) for p in b.parts]),
+        lights=lights, environment=scene.environment(), parts=b.parts, shape_count=len(shapes),
+        has_surface_emitters=any(p.shape.emitter() is not None for p in b.parts))
     return data

@@ -146,16 +146,19 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, visibi
         return background(data, gb.d, ~valid)
     si = surface_interaction(gb, data)
     bsdf = si.shape.bsdf()
-    emitter = si.shape.emitter()
-    # Emitters seen directly (area lights), as Mitsuba's integrators add them.
-    # (null EmitterPtr lanes evaluate to zero)
-    result = mi.Spectrum(dr.select(valid, emitter.eval(si, valid), 0.0))
+    emitter = si.shape.emitter() if data.has_surface_emitters else None
+    # Emitters seen directly (area lights), as Mitsuba's integrators add them
+    # (null EmitterPtr lanes evaluate to zero).
+    if data.has_surface_emitters:
+        result = mi.Spectrum(dr.select(valid, emitter.eval(si, valid), 0.0))
+    else:
+        result = dr.zeros(mi.Spectrum, dr.width(valid))
     odiff = bsdf.eval_diffuse_reflectance(si, valid)
     if mode == "albedo":
         return dr.select(valid, odiff, background(data, gb.d, ~valid))
 
     cos_i = mi.Frame3f.cos_theta(si.wi)
-    two_sided = valid & ((bsdf.flags() & mi.UInt32(int(mi.BSDFFlags.BackSide))) != 0)
+    two_sided = valid & dr.gather(mi.Bool, data.part_two_sided, gb.part, valid)
     toward_viewer = cos_i >= 0
     n_sh = si.sh_frame.n
     n_view = dr.select(toward_viewer, n_sh, -n_sh)
