@@ -131,9 +131,11 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None) -> GBuffer:
         b2 * dr.gather(mi.Vector3f, N, i2, valid & smooth)
     ns = dr.select(smooth, _safe_normalize(ns, ng), ng)
     UV = data.uvs
-    uv0 = dr.gather(mi.Point2f, UV, i0, valid)
-    uv1 = dr.gather(mi.Point2f, UV, i1, valid)
-    uv2 = dr.gather(mi.Point2f, UV, i2, valid)
+    # Masked gathers: parts without uv (and analytic parts, refined below) read nothing.
+    has_uv = valid & dr.gather(mi.Bool, data.part_has_uv, part, valid)
+    uv0 = dr.gather(mi.Point2f, UV, i0, has_uv)
+    uv1 = dr.gather(mi.Point2f, UV, i1, has_uv)
+    uv2 = dr.gather(mi.Point2f, UV, i2, has_uv)
     uv = b0 * uv0 + b1 * uv1 + b2 * uv2
     du0, du1 = uv1 - uv0, uv2 - uv0
     uvdet = du0.x * du1.y - du0.y * du1.x

@@ -94,7 +94,7 @@ class SceneData:
     ``faces``          three mi.UInt32 arrays (global vertex indices) per triangle
     ``face_part``      mi.UInt32, the part of each triangle
     ``part_*``         per-part arrays: ``scene_index`` (Int32), ``shape``
-                       (mi.ShapePtr), ``smooth``/``flip``/``two_sided`` (Bool), ``kind``
+                       (mi.ShapePtr), ``smooth``/``flip``/``two_sided``/``has_uv`` (Bool), ``kind``
                        (UInt32), ``to_world``/``to_object`` (mi.Matrix4f)
     ``lights``         list of :class:`Light` (scene.emitters() order)
     ``environment``    the scene's infinite emitter drawn as background, or None
@@ -115,6 +115,7 @@ class SceneData:
     part_to_world: mi.Matrix4f
     part_to_object: mi.Matrix4f
     part_two_sided: mi.Bool = None
+    part_has_uv: mi.Bool = None
     lights: list = field(default_factory=list)
     environment: object = None
     parts: list = field(default_factory=list)
@@ -158,10 +159,10 @@ class _Builder:
         self.vcount = 0
         self.tcount = 0
         self.parts: list[Part] = []
-        self.smooth, self.flip, self.kind = [], [], []
+        self.smooth, self.flip, self.kind, self.has_uv = [], [], [], []
         self.to_world, self.to_object = [], []
 
-    def add(self, scene_index, shape, kind, p, n, uv, faces, smooth, flip, to_world):
+    def add(self, scene_index, shape, kind, p, n, uv, faces, smooth, flip, to_world, has_uv=None):
         V, T = dr.width(p[0]), dr.width(faces[0])
         if V == 0 or T == 0:
             return
@@ -169,6 +170,7 @@ class _Builder:
         self.px.append(p[0]); self.py.append(p[1]); self.pz.append(p[2])
         zero = dr.zeros(mi.Float, V)
         n = n if n is not None else (zero, zero, zero)
+        has_uv = uv is not None if has_uv is None else bool(has_uv)
         uv = uv if uv is not None else (zero, zero)
         self.nx.append(n[0]); self.ny.append(n[1]); self.nz.append(n[2])
         self.u.append(uv[0]); self.v.append(uv[1])
@@ -177,6 +179,7 @@ class _Builder:
         self.fpart.append(dr.full(mi.UInt32, part, T))
         self.parts.append(Part(scene_index, shape, kind, self.tcount, T))
         self.smooth.append(bool(smooth)); self.flip.append(bool(flip)); self.kind.append(kind)
+        self.has_uv.append(has_uv)
         self.to_world.append(to_world)
         self.to_object.append(np.linalg.inv(to_world))
         self.vcount += V
@@ -381,7 +384,7 @@ def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
         part_shape=mi.ShapePtr([p.shape for p in b.parts]),
         part_smooth=mi.Bool(b.smooth), part_flip=mi.Bool(b.flip), part_kind=mi.UInt32(b.kind),
         part_to_world=mats(b.to_world), part_to_object=mats(b.to_object),
-        part_two_sided=mi.Bool([_two_sided(p.shape) for p in b.parts]),
+        part_two_sided=mi.Bool([_two_sided(p.shape) for p in b.parts]), part_has_uv=mi.Bool(b.has_uv),
         lights=lights, environment=scene.environment(), parts=b.parts, shape_count=len(shapes),
         has_surface_emitters=any(p.shape.emitter() is not None for p in b.parts))
     return data
