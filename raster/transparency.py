@@ -1,0 +1,345 @@
+"""Transparency without refraction (the lecture's "Transparency" part): the
+per-surface compositing formulas, the transparent fragments of a frame, and
+object-sorted back-to-front compositing.
+
+A transparent surface in front of whatever lies behind it (I2) shows
+
+=============== ==================================================================
+interpolated    I = (1 - kt) I1 + kt I2         (kt: transmission coefficient)
+filtered        I = I1 + kt Ot I2               (Ot: the surface's transparency colour)
+=============== ==================================================================
+
+with I1 the surface's own shading; with more surfaces in front the formula is
+applied recursively, back to front.  Both are ``I = c + T I2`` per surface
+(:func:`over`): ``T`` is what Mitsuba calls the BSDF's null transmission
+(``bsdf.eval_null_transmission``: kt for ``relief_filter`` in interpolated
+mode and for ``mask`` (1 - opacity), kt Ot in filtered mode, 1 for ``null``)
+and ``c = w1 I1`` with w1 = 1 - kt (interpolated, mask) or 1 (filtered).  A
+surface is transparent when its BSDF has a null (straight-through) lobe.
+
+How the layers of a sample are ordered is the method's business:
+
+=============== ==================================================================
+``sorted``      objects sorted by camera depth, drawn back to front, each object's
+                back faces before its front faces, fragments of one draw in
+                primitive order (what blending in GL does): right whenever an
+                object order exists (this module)
+``multipass``   the lecture's algorithm with four extra buffers, one back-to-front
+                layer per pass (:mod:`raster.multipass`)
+``peel``        depth peeling, front to back (:mod:`raster.peel`)
+``exact``       per-sample sorted A-buffer (:mod:`raster.abuffer`)
+=============== ==================================================================
+
+The last three are exact per sample, whatever the object order (polygons may
+intersect).  Layers are told apart by the depth test's UInt64 key (depth bits
+<< 32 | triangle id), so coplanar surfaces are distinct layers, ordered by
+triangle id, in every method.  ``layers`` bounds the transparent layers
+composited per sample: the nearest ones for ``peel``/``exact``, and the
+*farthest* ones for ``multipass``/``sorted``, which stop after that many passes
+(the nearer surfaces are then missing: raise ``layers``).
+
+Rasterization happens once per frame: the passes iterate over the fragment
+stream (GL rasterizes again in every pass; the per-pass test is the same).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from mitsuba_plugins import ReliefError
+
+from . import interpolate, rasterize
+from . import shading as _shading
+from .rasterize import EMPTY, Target
+
+METHODS = ("sorted", "multipass", "peel", "exact")
+
+
+# -- materials --------------------------------------------------------------------
+
+def _is_filtered(bsdf) -> bool:
+    # relief_filter knows its mode; mask, null and the rest interpolate.
+    return bool(getattr(bsdf, "m_filtered", False))
+
+
+@dataclass
+class Materials:
+    """Per part: ``transparent`` (the BSDF has a null lobe) and ``filtered``
+    (I1 keeps weight 1; else 1 - T), as mi.Bool arrays; ``count`` transparent parts."""
+    transparent: mi.Bool
+    filtered: mi.Bool
+    count: int
+
+
+def materials(data) -> Materials:
+    """Classify the parts of ``data`` (a :class:`raster.scene.SceneData`)."""
+    transp, filt = [], []
+    for p in data.parts:
+        bsdf = p.shape.bsdf()
+        is_t = bsdf is not None and mi.has_flag(bsdf.flags(), mi.BSDFFlags.Null)
+        transp.append(bool(is_t))
+        filt.append(bool(is_t) and _is_filtered(bsdf))
+    return Materials(mi.Bool(transp), mi.Bool(filt), sum(transp))
+
+
+# -- the formulas ---------------------------------------------------------------------
+
+@dataclass
+class Surface:
+    """One transparent surface per lane: ``I = c + T * I2`` (:func:`over`)."""
+    c: mi.Spectrum
+    T: mi.Spectrum
+
+
+def interpolated(kt, i1):
+    """The lecture's interpolated transparency as (c, T): I = (1 - kt) I1 + kt I2."""
+    return Surface((1.0 - kt) * i1, mi.Spectrum(kt))
+
+
+def filtered(kt, ot, i1):
+    """The lecture's filtered transparency as (c, T): I = I1 + kt Ot I2."""
+    return Surface(mi.Spectrum(i1), kt * mi.Spectrum(ot))
+
+
+def over(s: Surface, behind, active=True):
+    """Back to front: the surface ``s`` over the colour ``behind``."""
+    return dr.select(active, dr.fma(s.T, behind, s.c), behind)
+
+
+# -- the transparent fragments of a frame ----------------------------------------------
+
+@dataclass
+class Layers:
+    """What the methods share: the frame's transparent fragments in front of the
+    opaque surface, the opaque buffers, and deferred shading of any fragment.
+
+    ================ =================================================================
+    ``sample``       UInt32 sample index of each transparent fragment
+    ``key``          UInt64 depth-test key of it (depth bits << 32 | triangle)
+    ``opaque_key``   UInt64 per sample: the opaque z-buffer (EMPTY: background)
+    ``opaque``       Spectrum per sample: the shaded opaque scene (with background)
+    ``front``        Bool per fragment: it faces the camera (the rasterizer's rule)
+    ================ =================================================================
+    """
+    data: object
+    target: Target
+    c: dict
+    sample: mi.UInt32
+    key: mi.UInt64
+    opaque_key: mi.UInt64
+    opaque: mi.Spectrum
+    materials: Materials
+    front: mi.Bool = None
+    mode: str = "lambert"
+    phong: object = None
+    visibility: object = None
+
+    def __len__(self):
+        return dr.width(self.sample)
+
+    @property
+    def tri(self) -> mi.UInt32:
+        return mi.UInt32(self.key & mi.UInt64(0xFFFFFFFF))
+
+    def surface(self, valid, key, samples=None) -> Surface:
+        """Shade the fragments ``key`` (UInt64, as in the depth buffer) at
+        ``samples`` (default: one per sample of the target), where ``valid``."""
+        if samples is None:
+            samples = dr.arange(mi.UInt32, self.target.size)
+        return shade_surface(self.data, self.target, self.materials, valid, key, samples,
+                             mode=self.mode, phong=self.phong, visibility=self.visibility, c=self.c)
+
+
+def shade_surface(data, target, mats: Materials, valid, key, samples, *, mode="lambert",
+                  phong=None, visibility=None, c=None) -> Surface:
+    """(c, T) of transparent surfaces: I1 by :func:`raster.shading.shade` at the
+    fragments ``key`` seen through ``samples``, T the BSDF's null transmission."""
+    c = c or data.camera.opaque()
+    valid = mi.Bool(valid)
+    tri = mi.UInt32(key & mi.UInt64(0xFFFFFFFF))
+    tri = dr.select(valid, tri, 0)
+    z = dr.reinterpret_array(mi.Float, mi.UInt32(key >> 32))
+    X, Y = target.sample_position(samples)
+    o, d = data.camera.ray(X, Y, c, scale=target.n)
+    R = c["R"]
+    cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
+    gb = interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis)
+    i1 = _shading.shade(gb, data, mode, phong=phong, visibility=visibility, sample_index=samples)
+    si = _shading.surface_interaction(gb, data)
+    T = si.shape.bsdf().eval_null_transmission(si, valid)
+    # Emission is added in full (as Mitsuba's integrators do), not weighted by w1.
+    e = si.shape.emitter().eval(si, valid)
+    own = i1 - e
+    # In 'bsdf' mode the BSDF's eval already carries the weight of its own lobe
+    # (relief_filter: 1 - kt or 1; mask: opacity).
+    if mode == "bsdf":
+        w1 = mi.Spectrum(1.0)
+    else:
+        filt = dr.gather(mi.Bool, mats.filtered, gb.part, valid)
+        w1 = dr.select(filt, mi.Spectrum(1.0), 1.0 - T)
+    col = dr.select(valid, dr.fma(w1, own, e), 0.0)
+    return Surface(col, dr.select(valid, T, 1.0))
+
+
+def transparent_fragments(frags, data, mats: Materials, opaque_key):
+    """(sample, key, front) of the transparent fragments in front of the opaque depth."""
+    if frags is None or len(frags) == 0 or mats.count == 0:
+        return dr.zeros(mi.UInt32, 0), dr.zeros(mi.UInt64, 0), dr.zeros(mi.Bool, 0)
+    part = dr.gather(mi.UInt32, data.face_part, frags.tri)
+    key = rasterize.depth_keys(frags)
+    keep = dr.gather(mi.Bool, mats.transparent, part) & (frags.depth > 0) & dr.isfinite(frags.depth)
+    keep &= key < dr.gather(mi.UInt64, opaque_key, frags.sample)
+    idx = dr.compress(keep)
+    return (dr.gather(mi.UInt32, frags.sample, idx), dr.gather(mi.UInt64, key, idx),
+            dr.gather(mi.Bool, frags.front, idx))
+
+
+@dataclass
+class Result:
+    """Per sample ``color`` (Spectrum) of a method; ``passes``: passes over the
+    transparent fragments it made; ``complexity``: the most transparent layers
+    it found in front of the opaque surface at any sample (within its bound)."""
+    color: mi.Spectrum
+    passes: int
+    complexity: int
+
+
+# -- object-sorted compositing ------------------------------------------------------------
+
+def part_depths(data, c=None) -> np.ndarray:
+    """Camera-space depth of each part: mean over its triangles' centroids."""
+    c = c or data.camera.opaque()
+    P = data.positions
+    f0, f1, f2 = data.faces
+    cen = (dr.gather(mi.Point3f, P, f0) + dr.gather(mi.Point3f, P, f1) + dr.gather(mi.Point3f, P, f2)) / 3
+    z = data.camera.to_camera(cen, c).z
+    nparts = len(data.parts)
+    acc = dr.zeros(mi.Float, nparts)
+    dr.scatter_add(acc, z, data.face_part)
+    counts = np.array([p.triangle_count for p in data.parts], dtype=np.float64)
+    return np.asarray(acc, dtype=np.float64) / np.maximum(counts, 1)
+
+
+def composite_sorted(L: Layers, layers: int = 8) -> Result:
+    """Objects (parts) farthest first; per object back faces, then front faces;
+    fragments of one draw land in primitive order.  ``layers`` bounds the
+    surfaces composited per sample (the farthest ones)."""
+    data = L.data
+    color = mi.Spectrum(L.opaque)
+    n = L.target.size
+    if len(L) == 0:
+        return Result(color, 0, 0)
+    part = dr.gather(mi.UInt32, data.face_part, L.tri)
+    fragments_front = L.front
+    depth = part_depths(data, L.c)
+    transparent = np.asarray(L.materials.transparent, dtype=bool)
+    order = [int(i) for i in np.argsort(-depth, kind="stable") if transparent[i]]
+    drawn = dr.zeros(mi.UInt32, n)          # surfaces composited per sample so far
+    done = dr.zeros(mi.Bool, len(L))
+    passes = 0
+    most = 0
+    for p in order:
+        for facing in (False, True):
+            group = (part == p) & (fragments_front == facing)
+            if not dr.any(group):
+                continue
+            while True:
+                # The first fragment in primitive order per sample (GL blends in
+                # submission order, whatever the depths within one draw).
+                first = dr.full(mi.UInt32, 0xFFFFFFFF, n)
+                todo = group & ~done
+                dr.scatter_reduce(dr.ReduceOp.Min, first, L.tri, L.sample, todo)
+                hit = first != 0xFFFFFFFF
+                if not dr.any(hit):
+                    break
+                passes += 1
+                # mark the winners done: their tri equals the sample's minimum
+                done |= todo & (dr.gather(mi.UInt32, first, L.sample) == L.tri)
+                room = hit & (drawn < layers)
+                key = _key_of(L, first, hit)
+                s = L.surface(room, key)
+                color = over(s, color, room)
+                drawn += dr.select(room, 1, 0)
+                dr.eval(color, drawn, done)
+    most = int(dr.max(drawn)[0]) if n else 0
+    return Result(color, passes, most)
+
+
+def _key_of(L: Layers, first_tri, hit):
+    """The UInt64 key of the fragment of triangle ``first_tri`` at each sample."""
+    # Recover the depth by scattering the chosen fragments' keys.
+    key = dr.full(mi.UInt64, EMPTY, L.target.size)
+    mine = dr.gather(mi.UInt32, first_tri, L.sample) == L.tri
+    dr.scatter(key, L.key, L.sample, mine)
+    return dr.select(hit, key, mi.UInt64(EMPTY))
+
+
+# -- the frame -------------------------------------------------------------------------
+
+def check(method, layers):
+    if method is not None and method not in METHODS:
+        raise ReliefError(f"raster: transparency: expected None or one of "
+                          f"{', '.join(repr(m) for m in METHODS)}, got {method!r}")
+    if not isinstance(layers, (int, np.integer)) or isinstance(layers, bool) or layers < 1:
+        raise ReliefError(f"raster: layers: expected an integer >= 1, got {layers!r}")
+
+
+def layers_of(data, target: Target, frags, *, mode="lambert", phong=None, visibility=None,
+              c=None, refract=True) -> Layers:
+    """The opaque pass (z-buffer of the surfaces without a null lobe, shading,
+    refraction of the environment by dielectrics) and the transparent
+    fragments in front of it."""
+    from . import refraction
+    c = c or data.camera.opaque()
+    mats = materials(data)
+    zbuf = rasterize.clear_depth(target)
+    if frags is not None and len(frags) > 0:
+        part = dr.gather(mi.UInt32, data.face_part, frags.tri)
+        zbuf = rasterize.depth_test(frags, zbuf, active=~dr.gather(mi.Bool, mats.transparent, part))
+    valid, tri, z = rasterize.resolve(zbuf)
+    X, Y = target.sample_position(dr.arange(mi.UInt32, target.size))
+    o, d = data.camera.ray(X, Y, c, scale=target.n)
+    R = c["R"]
+    cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
+    gb = interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis)
+    opaque = _shading.shade(gb, data, mode, phong=phong, visibility=visibility)
+    if refract:
+        opaque = refraction.apply(data, target, gb, zbuf, frags, opaque, c=c)
+    sample, key, front = transparent_fragments(frags, data, mats, zbuf)
+    return Layers(data, target, c, sample, key, zbuf, opaque, mats, front, mode, phong, visibility)
+
+
+def composite(L: Layers, method: str = "exact", layers: int = 8) -> Result:
+    """Composite the transparent layers of ``L`` over its opaque colour."""
+    check(method, layers)
+    if method == "sorted":
+        return composite_sorted(L, layers)
+    if method == "multipass":
+        from .multipass import composite_multipass
+        return composite_multipass(L, layers)
+    if method == "peel":
+        from .peel import composite_peel
+        return composite_peel(L, layers)
+    from .abuffer import composite_exact
+    return composite_exact(L, layers)
+
+
+def needed(data) -> bool:
+    """Whether a frame of ``data`` has transparent or refractive surfaces."""
+    from . import refraction
+    for p in data.parts:
+        b = p.shape.bsdf()
+        if b is not None and (mi.has_flag(b.flags(), mi.BSDFFlags.Null) or refraction.is_refractive(b)):
+            return True
+    return False
+
+
+def render_color(data, target: Target, frags, *, method="exact", layers=8, mode="lambert",
+                 phong=None, visibility=None, c=None) -> Result:
+    """Colour per sample of a whole frame: opaque pass, then ``method``."""
+    check(method, layers)
+    L = layers_of(data, target, frags, mode=mode, phong=phong, visibility=visibility, c=c)
+    return composite(L, method, layers)
