@@ -101,7 +101,8 @@ def _build():
                 raise ReliefError(f"{NAME}: polarised variants are not supported (variant {mi.variant()})")
             int_ior = _props.ior(props, "int_ior", "bk7", NAME)
             ext_ior = _props.ior(props, "ext_ior", "air", NAME)
-            self.m_eta = mi.Float(int_ior / ext_ior)
+            # opaque: a literal would be baked into (and recompile) every kernel
+            self.m_eta = dr.opaque(mi.Float, int_ior / ext_ior)
             self.m_specular_reflectance = (
                 _props.texture(props, "specular_reflectance", NAME)
                 if "specular_reflectance" in props else None)
@@ -131,6 +132,12 @@ def _build():
                 value = float(dr.detach(self.m_eta)[0])
                 if not value > 0:
                     raise ReliefError(f"{NAME}: parameter 'eta': expected an index ratio > 0, got {value!r}")
+                # A new value set from Python arrives as a literal, which would be
+                # baked into (and recompile) every kernel. make_opaque would cut an
+                # attached value off its AD graph: callers differentiating eta
+                # should pass dr.opaque(mi.Float, value).
+                if not dr.grad_enabled(self.m_eta):
+                    dr.make_opaque(self.m_eta)
 
         def sample(self, ctx, si, sample1, sample2, active=True):
             has_r = ctx.is_enabled(F.DeltaReflection, 0)
