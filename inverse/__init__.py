@@ -1,1 +1,5 @@
 """relief inverse package."""
+
+# relief_specular (integrator keeping specular directions attached) is
+# declared on import; inverse.register() registers it with relief's plugins.
+from .specular import register  # noqa: E402,F401
