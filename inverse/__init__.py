@@ -3,3 +3,5 @@
 # relief_specular (integrator keeping specular directions attached) is
 # declared on import; inverse.register() registers it with relief's plugins.
 from .specular import register  # noqa: E402,F401
+from .result import FitResult  # noqa: E402,F401
+from .fit_ior import fit_ior  # noqa: E402,F401

@@ -1,0 +1,348 @@
+"""Fit an index of refraction (the ``eta`` of a relief_dielectric) to a target image.
+
+Every render of the fit uses one fixed seed, for the image and for its
+derivative alike, so the objective is a deterministic function of eta and its
+derivative is the derivative of that function (up to the discrete lobe
+choices, whose effect enters as the dR/R weight). The renders go through
+``relief_specular``, which keeps refracted directions attached to eta.
+
+* ``lm``: optimistix Levenberg-Marquardt on the residuals image - target,
+  Jacobian by Dr.Jit forward mode through :mod:`inverse.jax_bridge`.
+* ``bfgs``: optimistix BFGS on the mean squared error, gradient likewise.
+* ``adam``: ``mi.ad.Adam`` on the same loss and gradient, the usual baseline.
+
+Each optimistix step runs jitted (``jax.jit`` around ``solver.step``, the
+render a ``pure_callback`` inside); steps are taken one at a time from
+Python so that progress can be shown and checkpoints written.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+
+import numpy as np
+
+from mitsuba_plugins import ReliefError
+
+from .result import FitResult
+
+METHODS = ("lm", "bfgs", "adam")
+_DEFAULT_STEPS = {"lm": 20, "bfgs": 30, "adam": 100}
+_ETA_RANGE = (0.05, 10.0)      # proposals outside are clipped (an eta <= 0 is no material)
+
+
+def _validate(scene, target, param, init, method, spp, checkpoint_every, checkpoint, resume):
+    import drjit as dr
+    import mitsuba as mi
+    from .jax_bridge import check_param, param_size
+    if method not in METHODS:
+        raise ReliefError(f"fit_ior: method {method!r}: expected one of {', '.join(METHODS)}")
+    if not isinstance(scene, mi.Scene):
+        raise ReliefError(f"fit_ior: scene: expected a mitsuba Scene, got {type(scene).__name__}")
+    params = mi.traverse(scene)
+    check_param(params, param)
+    if param_size(params[param]) != 1 or dr.depth_v(params[param]) != 1:
+        raise ReliefError(f"fit_ior: parameter {param!r}: expected a single scalar (an eta), "
+                          f"got {type(params[param]).__name__} of {param_size(params[param])} values")
+    film = scene.sensors()[0].film()
+    w, h = film.crop_size()
+    shape = (int(h), int(w), int(film.base_channels_count()))
+    target = np.asarray(target, dtype=np.float32)
+    if target.ndim == 2 and shape[2] == 1:
+        target = target[..., None]
+    if target.shape != shape:
+        raise ReliefError(f"fit_ior: target: expected an image of shape {shape} (the sensor's film: "
+                          f"{shape[1]}x{shape[0]}, {shape[2]} channels), got shape {target.shape}")
+    bad = ~np.isfinite(target)
+    if bad.any():
+        raise ReliefError(f"fit_ior: target: {int(bad.sum())} values are NaN or inf "
+                          f"(first at pixel {tuple(int(i) for i in np.argwhere(bad)[0][:2])})")
+    try:
+        init = float(init)
+    except (TypeError, ValueError):
+        raise ReliefError(f"fit_ior: init: expected a number, got {init!r}") from None
+    if not (math.isfinite(init) and init > 0):
+        raise ReliefError(f"fit_ior: init: expected an eta > 0, got {init!r}")
+    if spp is not None and int(spp) < 0:
+        raise ReliefError(f"fit_ior: spp: expected a positive integer, got {spp!r}")
+    if int(checkpoint_every) < 0:
+        raise ReliefError(f"fit_ior: checkpoint_every: expected >= 0, got {checkpoint_every!r}")
+    if (checkpoint_every or resume) and not checkpoint:
+        raise ReliefError("fit_ior: checkpoint: a checkpoint path is needed for checkpoint_every/resume")
+    return target, init
+
+
+def _fingerprint(target, param, method, init, seed, spp, extra):
+    h = hashlib.sha1(np.ascontiguousarray(target).tobytes()).hexdigest()[:16]
+    return {"kind": "fit_ior", "param": param, "method": method, "init": init, "seed": int(seed),
+            "spp": int(spp or 0), "target": h, **extra}
+
+
+def _integrator(scene, integrator, max_depth):
+    import mitsuba as mi
+    from . import specular  # noqa: F401  (declares relief_specular)
+    import mitsuba_plugins
+    mitsuba_plugins.register()
+    if integrator is not None:
+        return integrator
+    own = scene.integrator()
+    if own is not None and type(own).__name__ == "ReliefSpecular":
+        return own
+    return mi.load_dict({"type": "relief_specular", "max_depth": int(max_depth)})
+
+
+def fit_ior(scene, target, param, *, init, method="lm", spp=0, seed=0, max_steps=None,
+            rtol=1e-3, atol=1e-8, xtol=1e-4, patience=3, lr=0.02, integrator=None, max_depth=6,
+            checkpoint=None, checkpoint_every=0, resume=False, progress=False,
+            on_step=None) -> FitResult:
+    """Fit the eta at ``param`` so that the render matches ``target``.
+
+    Parameters: ``scene`` a loaded Mitsuba scene holding a relief_dielectric;
+    ``target`` an (H, W, C) array matching the first sensor's film;
+    ``param`` the ``mi.traverse`` key of that eta (e.g. ``"glass.bsdf.eta"``);
+    ``init`` the starting eta; ``method`` ``"lm"``, ``"bfgs"`` or ``"adam"``;
+    ``spp`` samples per pixel of every render (0: the scene's sampler);
+    ``seed`` the fixed seed; ``max_steps`` steps at most (default 20 / 30 /
+    100); ``rtol``/``atol`` optimistix's termination tolerances; the fit
+    (LM, BFGS) also stop once the last ``patience`` evaluated values lie within
+    ``xtol`` of each other (the noise floor of a Monte Carlo objective keeps
+    optimistix's own test from firing for a while); ``lr``
+    Adam's learning rate; ``integrator`` to render with (default
+    ``relief_specular`` with ``max_depth``); ``checkpoint`` a .npz path,
+    written every ``checkpoint_every`` steps and at the end; ``resume``
+    continues from it (the same fit, checked by a fingerprint) to the same
+    result as an uninterrupted run; ``progress`` shows a tqdm bar with the
+    loss; ``on_step(entry)`` is called after every step.
+
+    Bad input raises :class:`ReliefError` before anything is rendered.
+    """
+    target, init = _validate(scene, target, param, init, method, spp, checkpoint_every, checkpoint, resume)
+    from .checkpoint import load_checkpoint, save_checkpoint
+    from .jax_bridge import DrJitRenderer
+
+    steps = int(max_steps if max_steps is not None else _DEFAULT_STEPS[method])
+    fp = _fingerprint(target, param, method, init, seed, spp,
+                      {"rtol": rtol, "atol": atol, "xtol": xtol, "patience": patience,
+                       "lr": lr if method == "adam" else None})
+    integ = _integrator(scene, integrator, max_depth)
+    renderer = DrJitRenderer(scene, [param], seed=seed, spp=spp, integrator=integ)
+
+    saved = None
+    if resume:
+        saved = load_checkpoint(checkpoint)
+        if saved.get("fingerprint") != fp:
+            raise ReliefError(f"{checkpoint}: checkpoint of another fit "
+                              f"({saved.get('fingerprint')}), expected {fp}")
+
+    run = _Run(renderer, target, steps, progress, on_step, checkpoint, checkpoint_every, fp, saved,
+               xtol, patience)
+    try:
+        if method == "adam":
+            value, converged, message = _adam(run, init, lr, saved)
+        else:
+            value, converged, message = _optimistix(run, init, method, rtol, atol, saved)
+    finally:
+        run.close()
+    if checkpoint_every or resume:
+        run.save(final=True)
+    return FitResult(value=float(value), history=run.history, renders=renderer.renders,
+                     seconds=run.elapsed(), method=method, converged=bool(converged),
+                     message=message, final_image=run.best_image)
+
+
+class _Run:
+    """Bookkeeping shared by the methods: history, progress bar, checkpoints."""
+
+    def __init__(self, renderer, target, steps, progress, on_step, path, every, fp, saved, xtol, patience):
+        self.renderer, self.target, self.steps = renderer, target, steps
+        self.xtol, self.patience = float(xtol), int(patience)
+        self.path, self.every, self.fp = path, int(every), fp
+        self.on_step = on_step
+        self.history = list(saved["history"]) if saved else []
+        self.step = int(saved["step"]) if saved else 0
+        self.t_before = float(saved["seconds"]) if saved else 0.0
+        if saved:
+            renderer.renders = int(saved["renders"])
+        self.t0 = time.perf_counter()
+        self.pending = []                      # evaluations of the current step
+        self.best_loss, self.best_image = math.inf, None
+        self.state = {}                        # method state for checkpoints
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+            self.bar = tqdm(total=steps, initial=self.step, desc="fit ior", unit="step")
+
+    def elapsed(self):
+        return self.t_before + time.perf_counter() - self.t0
+
+    def stalled(self) -> bool:
+        """The last ``patience`` evaluated values agree to ``xtol``."""
+        if self.patience < 1 or len(self.history) < self.patience:
+            return False
+        last = [h["value"] for h in self.history[-self.patience:]]
+        return max(last) - min(last) < self.xtol
+
+    def evaluated(self, x, img):
+        loss = float(np.mean((img.astype(np.float64) - self.target) ** 2))
+        self.pending.append((float(np.ravel(x)[0]), loss))
+        if loss < self.best_loss:
+            self.best_loss, self.best_image = loss, img
+        return loss
+
+    def end_step(self, value):
+        value_eval, loss = self.pending[-1] if self.pending else (float(value), math.nan)
+        self.pending = []
+        self.step += 1
+        entry = {"step": self.step, "loss": loss, "value": value_eval, "next": float(value),
+                 "renders": self.renderer.renders, "seconds": self.elapsed()}
+        self.history.append(entry)
+        if self.bar is not None:
+            self.bar.set_postfix(loss=f"{loss:.3e}", eta=f"{value_eval:.5f}")
+            self.bar.update(1)
+        if self.on_step is not None:
+            self.on_step(entry)
+        if self.every and self.step % self.every == 0:
+            self.save()
+        return entry
+
+    def save(self, final=False):
+        if not self.path or not self.state:
+            return
+        state = {"fingerprint": self.fp, "step": self.step, "history": self.history,
+                 "renders": self.renderer.renders, "seconds": self.elapsed()}
+        state.update(self.state)
+        from .checkpoint import save_checkpoint
+        save_checkpoint(self.path, state)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _optimistix(run, init, method, rtol, atol, saved):
+    import equinox as eqx
+    import jax
+    import jax.numpy as jnp
+    import optimistix as optx
+    from .jax_bridge import DrJitRenderer, jvp_function  # noqa: F401
+
+    renderer, target = run.renderer, run.target
+    n = float(target.size)
+    lo, hi = _ETA_RANGE
+    # Scale the residuals so that J^T J ~ 1 at the start: LM's damping and
+    # BFGS's first step (identity Hessian) are not scale invariant. The pass
+    # is cached, so the first step re-uses it.
+    if saved:
+        scale = float(saved["scale"])
+    else:
+        _, jac0 = renderer.primal_and_jacobian([float(np.float32(init))])
+        rms = float(np.sqrt(np.mean(jac0.astype(np.float64) ** 2)))
+        scale = 1.0 / rms if rms > 0 else 1.0
+
+    def _log(x, img):
+        run.evaluated(np.asarray(x), np.asarray(img))
+        return np.float32(0)
+
+    image = jvp_function(renderer)
+    # the callback that records each evaluated point on the host
+    record = lambda x, img: jax.pure_callback(_log, jax.ShapeDtypeStruct((), jnp.float32), x, img,
+                                               vmap_method="sequential")
+    t = jnp.asarray(target)
+
+    def residuals(y, args):
+        x = jnp.clip(y, lo, hi)
+        img = image(x)
+        r = (img - t).ravel() * (scale / math.sqrt(n))
+        # zero-valued dependency keeps the recording in the traced computation
+        return r + 0.0 * record(jax.lax.stop_gradient(x), jax.lax.stop_gradient(img)), None
+
+    if method == "lm":
+        solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+        fn = residuals
+        f_struct = jax.ShapeDtypeStruct((int(n),), jnp.float32)
+    else:
+        solver = optx.BFGS(rtol=rtol, atol=atol)
+
+        def fn(y, args):
+            r, aux = residuals(y, args)
+            return jnp.sum(r * r), aux
+        f_struct = jax.ShapeDtypeStruct((), jnp.float32)
+
+    options, tags = {}, frozenset()
+    y = jnp.asarray([init], dtype=jnp.float32)
+    state = solver.init(fn, y, None, options, f_struct, None, tags)
+    # The state's arrays go into the checkpoint; its static part (functions,
+    # structure) is rebuilt by init, which renders nothing.
+    dynamic, static = eqx.partition(state, eqx.is_array)
+    leaves, treedef = jax.tree_util.tree_flatten(dynamic)
+    if saved:
+        y = jnp.asarray(saved["y"], dtype=jnp.float32)
+        if int(saved.get("n_leaves", -1)) != len(leaves):
+            raise ReliefError("fit_ior: checkpoint does not match this solver's state "
+                              f"({saved.get('n_leaves')} arrays, expected {len(leaves)})")
+        restored = [jnp.asarray(saved[f"leaf_{i}"], dtype=leaf.dtype).reshape(leaf.shape)
+                    for i, leaf in enumerate(leaves)]
+        state = eqx.combine(jax.tree_util.tree_unflatten(treedef, restored), static)
+
+    step = eqx.filter_jit(lambda y, state: solver.step(fn, y, None, options, state, tags))
+    terminate = eqx.filter_jit(lambda y, state: solver.terminate(fn, y, None, options, state, tags))
+
+    def remember(y, state):
+        leaves = jax.tree_util.tree_leaves(eqx.filter(state, eqx.is_array))
+        run.state = {"y": np.asarray(y), "scale": scale, "n_leaves": len(leaves),
+                     **{f"leaf_{i}": np.asarray(l) for i, l in enumerate(leaves)}}
+
+    remember(y, state)
+    done, result = terminate(y, state)
+    aux = None
+    stalled = run.stalled()
+    while not bool(done) and not stalled and run.step < run.steps:
+        new_y, state, aux = step(y, state)
+        done, result = terminate(y, state)
+        y = new_y
+        remember(y, state)
+        run.end_step(float(jnp.clip(y, lo, hi)[0]))
+        stalled = run.stalled()
+    if stalled and not bool(done):
+        # At the noise floor: the best evaluated point, not a trial step.
+        best = min(run.history, key=lambda h: h["loss"])
+        return best["value"], True, f"stalled: last {run.patience} values within {run.xtol:g}"
+    y_final, _, _ = solver.postprocess(fn, y, aux, None, options, state, tags, result)
+    converged = bool(done) and result == optx.RESULTS.successful
+    message = "converged" if converged else (
+        f"stopped after {run.step} steps" if not bool(done) else str(optx.RESULTS[result]))
+    return float(jnp.clip(y_final, lo, hi)[0]), converged, message
+
+
+def _adam(run, init, lr, saved):
+    import drjit as dr
+    import mitsuba as mi
+
+    renderer, target = run.renderer, run.target
+    lo, hi = _ETA_RANGE
+    opt = mi.ad.Adam(lr=lr)
+    opt["eta"] = mi.Float(init)
+    if saved:
+        opt["eta"] = mi.Float(float(saved["adam_value"]))
+        value, promoted, lr_, _ = opt.state["eta"]
+        opt.state["eta"] = (value, promoted, lr_, (int(saved["adam_t"]), mi.Float(float(saved["adam_m"])),
+                                                   mi.Float(float(saved["adam_v"])), None))
+
+    def remember():
+        value, _, _, (t_, m, v, _) = opt.state["eta"]
+        run.state = {"adam_value": float(value[0]), "adam_t": int(np.ravel(np.array(t_))[0]),
+                     "adam_m": float(np.ravel(np.array(m))[0]), "adam_v": float(np.ravel(np.array(v))[0])}
+
+    # no stall test: Adam's momentum makes values linger at every turning point
+    while run.step < run.steps:
+        x = float(opt["eta"][0])
+        img, jac = renderer.primal_and_jacobian([x])
+        run.evaluated([x], img)
+        g = 2.0 * float(np.mean((img.astype(np.float64) - target) * jac[..., 0]))
+        dr.set_grad(opt["eta"], mi.Float(g))
+        opt.step()
+        opt["eta"] = dr.clip(opt["eta"], lo, hi)
+        remember()
+        run.end_step(float(opt["eta"][0]))
+    return float(opt["eta"][0]), False, f"{run.step} Adam steps"
