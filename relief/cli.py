@@ -7,7 +7,7 @@ import importlib
 import sys
 
 # Subcommand modules, in help order.
-_COMMANDS = ("render", "demo", "scene", "raster")
+_COMMANDS = ("render", "demo", "scene", "raster", "fit")
 
 
 def build_parser() -> argparse.ArgumentParser:
