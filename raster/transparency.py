@@ -43,7 +43,7 @@ stream (GL rasterizes again in every pass; the per-pass test is the same).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import drjit as dr
 import mitsuba as mi
@@ -119,9 +119,11 @@ class Layers:
     ================ =================================================================
     ``sample``       UInt32 sample index of each transparent fragment
     ``key``          UInt64 depth-test key of it (depth bits << 32 | triangle)
+    ``front``        Bool per fragment: it faces the camera (the rasterizer's rule)
     ``opaque_key``   UInt64 per sample: the opaque z-buffer (EMPTY: background)
     ``opaque``       Spectrum per sample: the shaded opaque scene (with background)
-    ``front``        Bool per fragment: it faces the camera (the rasterizer's rule)
+    ``mode``         shading mode of :func:`raster.shading.shade`; ``options``: its
+                     keyword arguments (phong, visibility, ...)
     ================ =================================================================
     """
     data: object
@@ -129,13 +131,12 @@ class Layers:
     c: dict
     sample: mi.UInt32
     key: mi.UInt64
+    front: mi.Bool
     opaque_key: mi.UInt64
     opaque: mi.Spectrum
     materials: Materials
-    front: mi.Bool = None
     mode: str = "lambert"
-    phong: object = None
-    visibility: object = None
+    options: dict = field(default_factory=dict)
 
     def __len__(self):
         return dr.width(self.sample)
@@ -150,13 +151,14 @@ class Layers:
         if samples is None:
             samples = dr.arange(mi.UInt32, self.target.size)
         return shade_surface(self.data, self.target, self.materials, valid, key, samples,
-                             mode=self.mode, phong=self.phong, visibility=self.visibility, c=self.c)
+                             mode=self.mode, c=self.c, **self.options)
 
 
 def shade_surface(data, target, mats: Materials, valid, key, samples, *, mode="lambert",
-                  phong=None, visibility=None, c=None) -> Surface:
-    """(c, T) of transparent surfaces: I1 by :func:`raster.shading.shade` at the
-    fragments ``key`` seen through ``samples``, T the BSDF's null transmission."""
+                  c=None, **options) -> Surface:
+    """(c, T) of transparent surfaces: I1 by :func:`raster.shading.shade` (mode,
+    ``options``) at the fragments ``key`` seen through ``samples``, T the BSDF's
+    null transmission."""
     c = c or data.camera.opaque()
     valid = mi.Bool(valid)
     tri = mi.UInt32(key & mi.UInt64(0xFFFFFFFF))
@@ -167,12 +169,9 @@ def shade_surface(data, target, mats: Materials, valid, key, samples, *, mode="l
     R = c["R"]
     cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
     gb = interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis)
-    i1 = _shading.shade(gb, data, mode, phong=phong, visibility=visibility, sample_index=samples)
+    i1 = _shading.shade(gb, data, mode, sample_index=samples, **options)
     si = _shading.surface_interaction(gb, data)
     T = si.shape.bsdf().eval_null_transmission(si, valid)
-    # Emission is added in full (as Mitsuba's integrators do), not weighted by w1.
-    e = si.shape.emitter().eval(si, valid)
-    own = i1 - e
     # In 'bsdf' mode the BSDF's eval already carries the weight of its own lobe
     # (relief_filter: 1 - kt or 1; mask: opacity).
     if mode == "bsdf":
@@ -180,8 +179,13 @@ def shade_surface(data, target, mats: Materials, valid, key, samples, *, mode="l
     else:
         filt = dr.gather(mi.Bool, mats.filtered, gb.part, valid)
         w1 = dr.select(filt, mi.Spectrum(1.0), 1.0 - T)
-    col = dr.select(valid, dr.fma(w1, own, e), 0.0)
-    return Surface(col, dr.select(valid, T, 1.0))
+    if getattr(data, "has_surface_emitters", True):
+        # Emission is added in full (as Mitsuba's integrators do), not weighted by w1.
+        e = si.shape.emitter().eval(si, valid)
+        col = dr.fma(w1, i1 - e, e)
+    else:
+        col = w1 * i1
+    return Surface(dr.select(valid, col, 0.0), dr.select(valid, T, 1.0))
 
 
 def transparent_fragments(frags, data, mats: Materials, opaque_key):
@@ -224,57 +228,56 @@ def part_depths(data, c=None) -> np.ndarray:
 
 
 def composite_sorted(L: Layers, layers: int = 8) -> Result:
-    """Objects (parts) farthest first; per object back faces, then front faces;
-    fragments of one draw land in primitive order.  ``layers`` bounds the
-    surfaces composited per sample (the farthest ones)."""
+    """Objects (parts) farthest first; per object back faces, then front faces
+    (one draw each); fragments of one draw land in primitive order.
+    ``layers`` bounds the surfaces composited per sample (the farthest ones)."""
     data = L.data
     color = mi.Spectrum(L.opaque)
     n = L.target.size
     if len(L) == 0:
         return Result(color, 0, 0)
-    part = dr.gather(mi.UInt32, data.face_part, L.tri)
-    fragments_front = L.front
+    # Draw order: rank of each transparent part by depth, two draws per part.
     depth = part_depths(data, L.c)
     transparent = np.asarray(L.materials.transparent, dtype=bool)
     order = [int(i) for i in np.argsort(-depth, kind="stable") if transparent[i]]
+    rank = np.zeros(len(data.parts), dtype=np.uint32)
+    rank[order] = np.arange(len(order), dtype=np.uint32)
+    part = dr.gather(mi.UInt32, data.face_part, L.tri)
+    draw = dr.gather(mi.UInt32, mi.UInt32(rank), part) * 2 + dr.select(L.front, 1, 0)
+    # One stable sort puts each draw's fragments together, in stream order.
+    perm = dr.argsort(draw)
+    sample, key = dr.gather(mi.UInt32, L.sample, perm), dr.gather(mi.UInt64, L.key, perm)
+    sizes = dr.zeros(mi.UInt32, 2 * len(order))
+    dr.scatter_reduce(dr.ReduceOp.Add, sizes, mi.UInt32(1), draw)
+    sizes = np.asarray(sizes, dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     drawn = dr.zeros(mi.UInt32, n)          # surfaces composited per sample so far
-    done = dr.zeros(mi.Bool, len(L))
     passes = 0
-    most = 0
-    for p in order:
-        for facing in (False, True):
-            group = (part == p) & (fragments_front == facing)
-            if not dr.any(group):
-                continue
-            while True:
-                # The first fragment in primitive order per sample (GL blends in
-                # submission order, whatever the depths within one draw).
-                first = dr.full(mi.UInt32, 0xFFFFFFFF, n)
-                todo = group & ~done
-                dr.scatter_reduce(dr.ReduceOp.Min, first, L.tri, L.sample, todo)
-                hit = first != 0xFFFFFFFF
-                if not dr.any(hit):
-                    break
-                passes += 1
-                # mark the winners done: their tri equals the sample's minimum
-                done |= todo & (dr.gather(mi.UInt32, first, L.sample) == L.tri)
-                room = hit & (drawn < layers)
-                key = _key_of(L, first, hit)
-                s = L.surface(room, key)
-                color = over(s, color, room)
-                drawn += dr.select(room, 1, 0)
-                dr.eval(color, drawn, done)
-    most = int(dr.max(drawn)[0]) if n else 0
-    return Result(color, passes, most)
-
-
-def _key_of(L: Layers, first_tri, hit):
-    """The UInt64 key of the fragment of triangle ``first_tri`` at each sample."""
-    # Recover the depth by scattering the chosen fragments' keys.
-    key = dr.full(mi.UInt64, EMPTY, L.target.size)
-    mine = dr.gather(mi.UInt32, first_tri, L.sample) == L.tri
-    dr.scatter(key, L.key, L.sample, mine)
-    return dr.select(hit, key, mi.UInt64(EMPTY))
+    for start, size in zip(starts, sizes):
+        if size == 0:
+            continue
+        idx = dr.arange(mi.UInt32, int(size)) + dr.opaque(mi.UInt32, int(start))
+        s_d, k_d = dr.gather(mi.UInt32, sample, idx), dr.gather(mi.UInt64, key, idx)
+        while True:
+            passes += 1
+            # the first fragment in primitive order per sample (GL blends in
+            # submission order, whatever the depths within one draw)
+            t_d = mi.UInt32(k_d & mi.UInt64(0xFFFFFFFF))
+            first = dr.full(mi.UInt32, 0xFFFFFFFF, n)
+            dr.scatter_reduce(dr.ReduceOp.Min, first, t_d, s_d)
+            mine = dr.gather(mi.UInt32, first, s_d) == t_d
+            layer = dr.full(mi.UInt64, EMPTY, n)
+            dr.scatter(layer, k_d, s_d, mine)
+            hit = layer != mi.UInt64(EMPTY)
+            room = hit & (drawn < layers)
+            color = over(L.surface(room, layer), color, room)
+            drawn += dr.select(room, 1, 0)
+            dr.eval(color, drawn)
+            rest = dr.compress(~mine)
+            if dr.width(rest) == 0:
+                break
+            s_d, k_d = dr.gather(mi.UInt32, s_d, rest), dr.gather(mi.UInt64, k_d, rest)
+    return Result(color, passes, int(dr.max(drawn)[0]))
 
 
 # -- the frame -------------------------------------------------------------------------
@@ -287,11 +290,11 @@ def check(method, layers):
         raise ReliefError(f"raster: layers: expected an integer >= 1, got {layers!r}")
 
 
-def layers_of(data, target: Target, frags, *, mode="lambert", phong=None, visibility=None,
-              c=None, refract=True) -> Layers:
-    """The opaque pass (z-buffer of the surfaces without a null lobe, shading,
-    refraction of the environment by dielectrics) and the transparent
-    fragments in front of it."""
+def layers_of(data, target: Target, frags, *, mode="lambert", c=None, refract=True,
+              **options) -> Layers:
+    """The opaque pass (z-buffer of the surfaces without a null lobe, shading
+    with ``mode``/``options`` as :func:`raster.shading.shade`, refraction of the
+    environment by dielectrics) and the transparent fragments in front of it."""
     from . import refraction
     c = c or data.camera.opaque()
     mats = materials(data)
@@ -305,11 +308,11 @@ def layers_of(data, target: Target, frags, *, mode="lambert", phong=None, visibi
     R = c["R"]
     cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
     gb = interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis)
-    opaque = _shading.shade(gb, data, mode, phong=phong, visibility=visibility)
+    opaque = _shading.shade(gb, data, mode, **options)
     if refract:
         opaque = refraction.apply(data, target, gb, zbuf, frags, opaque, c=c)
     sample, key, front = transparent_fragments(frags, data, mats, zbuf)
-    return Layers(data, target, c, sample, key, zbuf, opaque, mats, front, mode, phong, visibility)
+    return Layers(data, target, c, sample, key, front, zbuf, opaque, mats, mode, options)
 
 
 def composite(L: Layers, method: str = "exact", layers: int = 8) -> Result:
@@ -338,8 +341,8 @@ def needed(data) -> bool:
 
 
 def render_color(data, target: Target, frags, *, method="exact", layers=8, mode="lambert",
-                 phong=None, visibility=None, c=None) -> Result:
+                 c=None, **options) -> Result:
     """Colour per sample of a whole frame: opaque pass, then ``method``."""
     check(method, layers)
-    L = layers_of(data, target, frags, mode=mode, phong=phong, visibility=visibility, c=c)
+    L = layers_of(data, target, frags, mode=mode, c=c, **options)
     return composite(L, method, layers)
