@@ -9,4 +9,4 @@ See :func:`raster.render.render` and :class:`raster.render.Frame`.
 """
 from .render import Frame, render  # noqa: F401
 from .scene import SceneData, load  # noqa: F401
-from .shading import Phong  # noqa: F401
+from .shading import Phong, XToon  # noqa: F401

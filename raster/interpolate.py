@@ -43,6 +43,9 @@ class GBuffer:
     ``uv``     texture coordinates; ``dp_du``, ``dp_dv``: position derivatives
     ``bary``   (b1, b2) perspective-correct barycentrics (b0 = 1 - b1 - b2)
     ``sample`` UInt32 sample index of each entry (compacted G-buffers), or None
+    ``tangent`` interpolated vertex tangent and ``tangent_sign`` (B = sign N x T)
+               where the scene has normal-mapped parts, else None
+    ``duv_dx`` uv change per pixel step in x (``duv_dy``: in y), if asked for
     ========== ===============================================================
     """
     valid: mi.Bool
@@ -59,6 +62,10 @@ class GBuffer:
     dp_dv: mi.Vector3f
     bary: mi.Point2f
     sample: object = None
+    tangent: object = None
+    tangent_sign: object = None
+    duv_dx: object = None
+    duv_dy: object = None
 
 
 def _safe_normalize(v, fallback):
@@ -86,9 +93,11 @@ def _xform_normal(Minv, v):
     return mi.Vector3f(*[Minv[0][i] * v[0] + Minv[1][i] * v[1] + Minv[2][i] * v[2] for i in range(3)])
 
 
-def gbuffer(data, valid, tri, o, d, fallback_t=None) -> GBuffer:
+def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuffer:
     """Attributes of triangle ``tri`` (UInt32 per sample, ``valid`` mask) along
-    rays (``o``, unit ``d``)."""
+    rays (``o``, unit ``d``).  ``differentials``: (ddx, ddy), offsets such that
+    ``d + ddx`` points along the ray one pixel to the right (any length), for
+    ``duv_dx``/``duv_dy`` (texture level of detail)."""
     if data.triangle_count == 0:
         n = dr.width(valid)
         z3, z2 = dr.zeros(mi.Vector3f, n), dr.zeros(mi.Point2f, n)
@@ -149,6 +158,26 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None) -> GBuffer:
     dp_dv = dr.select(uvok, dp_dv, t_cs)
     p = dr.fma(d, t, o)
 
+    duv_dx = duv_dy = None
+    if differentials is not None:
+        # Barycentrics of the neighbouring pixels' rays in the same plane.
+        def uv_at(dn):
+            pv_ = dr.cross(dn, e2)
+            inv_ = dr.rcp(dr.dot(e1, pv_))
+            c1, c2 = dr.dot(tv, pv_) * inv_, dr.dot(dn, qv) * inv_
+            return (1.0 - c1 - c2) * uv0 + c1 * uv1 + c2 * uv2
+        duv_dx = uv_at(d + differentials[0]) - uv
+        duv_dy = uv_at(d + differentials[1]) - uv
+        ok_d = ok & dr.isfinite(duv_dx.x + duv_dx.y + duv_dy.x + duv_dy.y)
+        duv_dx = dr.select(ok_d, duv_dx, 0.0)
+        duv_dy = dr.select(ok_d, duv_dy, 0.0)
+    tangent = tangent_sign = None
+    if data.tangents is not None:
+        Tv, Sv = data.tangents, data.tangent_signs
+        tangent = b0 * dr.gather(mi.Vector3f, Tv, i0, valid) + b1 * dr.gather(mi.Vector3f, Tv, i1, valid) + \
+            b2 * dr.gather(mi.Vector3f, Tv, i2, valid)
+        tangent_sign = dr.gather(mi.Float, Sv, i0, valid)
+
     # -- analytic refinement of spheres and disks --------------------------------
     analytic = valid & (kind != 0)
     if any(p.kind != 0 for p in data.parts):
@@ -199,4 +228,5 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None) -> GBuffer:
     ns = dr.select(flip, -ns, ns)
     t = dr.select(valid, t, dr.inf)
     return GBuffer(valid=valid, tri=tri, part=part, o=o, d=d, t=t, p=p, ng=ng, n=ns, uv=uv,
-                   dp_du=dp_du, dp_dv=dp_dv, bary=mi.Point2f(b1, b2))
+                   dp_du=dp_du, dp_dv=dp_dv, bary=mi.Point2f(b1, b2), tangent=tangent,
+                   tangent_sign=tangent_sign, duv_dx=duv_dx, duv_dy=duv_dy)

@@ -88,7 +88,7 @@ def sample_rays(data, target: Target, samples=None, c=None):
     return data.camera.ray(X, Y, c, scale=target.n)
 
 
-def gbuffer_pass(data, target: Target, zbuf, c=None) -> interpolate.GBuffer:
+def gbuffer_pass(data, target: Target, zbuf, c=None, differentials: bool = False) -> interpolate.GBuffer:
     """Per-sample attributes of the visible triangles in ``zbuf`` (every sample
     of ``target``; ``gb.valid`` marks the covered ones).  Compacting to the
     covered samples first (dr.compress) measured slower: the background lanes
@@ -99,7 +99,16 @@ def gbuffer_pass(data, target: Target, zbuf, c=None) -> interpolate.GBuffer:
     # the cosine between the ray and the optical axis.
     R = (c or data.camera.opaque())["R"]
     cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
-    return interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis)
+    diffs = None
+    if differentials:
+        # One pixel to the right/down changes the camera-space direction (z = 1)
+        # by (1/(W ax), 0, 0) / (0, 1/(H ay), 0); d is that direction over its
+        # length 1/cos_axis.
+        cam, cc = data.camera, (c or data.camera.opaque())
+        dx = [R[i][0] * (1.0 / (cam.width * cc["ax"])) * cos_axis for i in range(3)]
+        dy = [R[i][1] * (1.0 / (cam.height * cc["ay"])) * cos_axis for i in range(3)]
+        diffs = (mi.Vector3f(*dx), mi.Vector3f(*dy))
+    return interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis, differentials=diffs)
 
 
 def resolve_samples(target: Target, values):
@@ -119,7 +128,8 @@ def _representative(target: Target):
 
 
 def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None,
-           phong: "_shading.Phong | None" = None, visibility=None,
+           phong: "_shading.Phong | None" = None, xtoon: "_shading.XToon | None" = None,
+           visibility=None, texture_filter: str = "mitsuba",
            sphere_segments: int = _scene.DEFAULT_SPHERE_SEGMENTS,
            disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = 16) -> Frame:
     """Rasterize ``scene`` (an ``mi.Scene``, or a :class:`raster.scene.SceneData`
@@ -129,10 +139,14 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     ``spp``             samples per pixel, a square n^2: an n x n stratified grid (1 = centre)
     ``shading``         'lambert' (radiometric diffuse, as Mitsuba's ``direct``), 'bsdf'
                         (Mitsuba's BSDF per light), 'phong' (the lecture's model),
-                        'albedo' (unlit diffuse reflectance); see :mod:`raster.shading`
+                        'xtoon' (X-Toon), 'albedo' (unlit diffuse reflectance); see
+                        :mod:`raster.shading`
     ``sensor``          index into ``scene.sensors()`` (or an ``mi.Sensor``)
     ``cull``            None, 'back' or 'front' face culling
     ``phong``           :class:`raster.shading.Phong` constants (mode 'phong')
+    ``xtoon``           :class:`raster.shading.XToon` constants (mode 'xtoon')
+    ``texture_filter``  'mitsuba' (Mitsuba's bilinear bitmap lookups, default) or
+                        'trilinear' (GL mipmapping of diffuse bitmaps, raster.texture)
     ``visibility``      S_i: ``visibility(light, k, si, ds) -> mi.Float`` or None (all lit)
     ``sphere_segments`` tessellation of spheres (default 64 around, 32 rings)
     ``disk_segments``   triangles per disk (default 64)
@@ -155,8 +169,12 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
         _, zbuf = geometry_pass(data, target, cull=cull, c=c)
     else:
         zbuf = rasterize.clear_depth(target)
-    gb = gbuffer_pass(data, target, zbuf, c=c)
-    color = _shading.shade(gb, data, shading, phong=phong, visibility=visibility)
+    if texture_filter not in _shading.TEXTURE_FILTERS:
+        raise ReliefError(f"raster: texture_filter: expected one of {', '.join(_shading.TEXTURE_FILTERS)}, "
+                          f"got {texture_filter!r}")
+    gb = gbuffer_pass(data, target, zbuf, c=c, differentials=texture_filter == "trilinear")
+    color = _shading.shade(gb, data, shading, phong=phong, xtoon=xtoon, visibility=visibility,
+                           texture_filter=texture_filter)
     color = resolve_samples(target, color)
     rep = _representative(target)
     # AOVs: the representative sample of each pixel

@@ -66,6 +66,21 @@ class Part:
     kind: int
     first_triangle: int
     triangle_count: int
+    first_vertex: int = 0
+    vertex_count: int = 0
+    material: "Material | None" = None
+
+
+@dataclass
+class Material:
+    """What the rasterizer reads from a part's BSDF itself (everything else is
+    evaluated by Mitsuba): the bitmap of its diffuse reflectance (for mipmapped
+    lookups) and the texture of a ``normalmap``/``relief_normalmap`` wrapper.
+    ``reflectance_modes``: (filter_type, wrap_mode) of that bitmap."""
+    reflectance: object = None
+    reflectance_modes: tuple = None
+    normal_map: object = None
+    normal_map_modes: tuple = None
 
 
 @dataclass
@@ -121,6 +136,8 @@ class SceneData:
     parts: list = field(default_factory=list)
     shape_count: int = 0
     has_surface_emitters: bool = False
+    tangents: object = None        # mi.Vector3f per vertex (normal-mapped parts), else None
+    tangent_signs: object = None   # mi.Float per vertex: B = sign * (N x T)
 
     @property
     def triangle_count(self) -> int:
@@ -177,7 +194,8 @@ class _Builder:
         off = self.vcount
         self.f0.append(faces[0] + off); self.f1.append(faces[1] + off); self.f2.append(faces[2] + off)
         self.fpart.append(dr.full(mi.UInt32, part, T))
-        self.parts.append(Part(scene_index, shape, kind, self.tcount, T))
+        self.parts.append(Part(scene_index, shape, kind, self.tcount, T, self.vcount, V,
+                               _material(shape)))
         self.smooth.append(bool(smooth)); self.flip.append(bool(flip)); self.kind.append(kind)
         self.has_uv.append(has_uv)
         self.to_world.append(to_world)
@@ -315,6 +333,60 @@ def _two_sided(shape) -> bool:
     return bsdf is not None and bool(int(bsdf.flags()) & int(mi.BSDFFlags.BackSide))
 
 
+def _texture_modes(tex):
+    from .texture import Texture
+    t = Texture.from_mitsuba(tex)
+    return (t.filter_type, t.wrap_mode)
+
+
+def _material(shape) -> Material:
+    """Follow a BSDF's wrappers (normal map, two-sided) to the diffuse
+    reflectance bitmap, and note a normal map on the way."""
+    bsdf = shape.bsdf()
+    m = Material()
+    for _ in range(4):   # wrappers nest a few levels at most
+        if bsdf is None:
+            break
+        kids = _children(bsdf)
+        if m.normal_map is None and isinstance(kids.get("normalmap"), mi.Texture) \
+                and "data" in mi.traverse(kids["normalmap"]).keys():
+            m.normal_map = kids["normalmap"]
+            m.normal_map_modes = _texture_modes(m.normal_map)
+        nested = kids.get("nested_bsdf", kids.get("brdf_0"))
+        if isinstance(nested, mi.BSDF):
+            bsdf = nested
+            continue
+        refl = kids.get("reflectance")
+        if isinstance(refl, mi.Texture) and "data" in mi.traverse(refl).keys():
+            m.reflectance = refl
+            m.reflectance_modes = _texture_modes(refl)
+        break
+    return m
+
+
+def _tangents(data: "SceneData"):
+    """Per-vertex tangent frames (raster.tangent: the lecture's uv-edge solve,
+    angle-weighted, Gram-Schmidt) of the mesh parts that carry a normal map."""
+    from .tangent import vertex_tangents
+    mapped = [p for p in data.parts if p.material and p.material.normal_map is not None]
+    if not mapped:
+        return None, None
+    V = dr.width(data.positions[0])
+    T = dr.zeros(mi.Vector3f, V)
+    S = dr.full(mi.Float, 1.0, V)
+    for p in mapped:        # one vectorized solve per normal-mapped part
+        vi = dr.arange(mi.UInt32, p.first_vertex, p.first_vertex + p.vertex_count)
+        ti = dr.arange(mi.UInt32, p.first_triangle, p.first_triangle + p.triangle_count)
+        pos = dr.gather(mi.Point3f, data.positions, vi)
+        uv = dr.gather(mi.Point2f, data.uvs, vi)
+        nrm = dr.gather(mi.Vector3f, data.normals, vi)
+        faces = tuple(dr.gather(mi.UInt32, f, ti) - p.first_vertex for f in data.faces)
+        vt = vertex_tangents(pos, faces, uv, nrm)
+        dr.scatter(T, vt.tangent, vi)
+        dr.scatter(S, vt.sign, vi)
+    return T, S
+
+
 def _light_kind(emitter) -> str:
     flags = int(emitter.flags())
     F = mi.EmitterFlags
@@ -387,4 +459,5 @@ def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
         part_two_sided=mi.Bool([_two_sided(p.shape) for p in b.parts]), part_has_uv=mi.Bool(b.has_uv),
         lights=lights, environment=scene.environment(), parts=b.parts, shape_count=len(shapes),
         has_surface_emitters=any(p.shape.emitter() is not None for p in b.parts))
+    data.tangents, data.tangent_signs = _tangents(data)
     return data

@@ -27,8 +27,22 @@ Modes (``mode``):
              point/spot lights, irradiance for directional ones),
              fatt = min(1 / (c1 + c2 d + c3 d^2), 1), H = normalize(L + V),
              N turned towards the viewer; constants in :class:`Phong`.
+``xtoon``    X-Toon (Barla et al. 2006, :mod:`raster.xtoon`): the toon map at
+             (tone = N.L of the first delta light, detail D by depth, orientation or
+             highlight), times Od if :attr:`XToon.modulate`; constants in :class:`XToon`.
 ``albedo``   Od only (no lighting).
 =========== ==========================================================================
+
+Surface detail in the non-Mitsuba modes (lambert, phong, xtoon, albedo):
+
+* ``texture_filter='trilinear'``: a bitmap diffuse reflectance is looked up by
+  :mod:`raster.texture` with GL trilinear mipmapping (level of detail from the
+  per-pixel uv derivatives of the G-buffer) instead of Mitsuba's bilinear
+  ``eval`` (``'mitsuba'``, the default, equals Mitsuba's image).
+* normal maps (``normalmap``/``relief_normalmap`` wrappers): n = 2 rgb - 1 is
+  taken in the lecture's tangent frame (:mod:`raster.tangent`: per-vertex T from
+  the uv edges, interpolated, Gram-Schmidt against N, B = sign N x T) and
+  replaces N.  Mode ``bsdf`` instead runs Mitsuba's own wrapper, bump maps included.
 
 ``S_i`` (shadowing, 1 = lit) is an input: ``visibility(light, k, si, ds)`` returns
 an mi.Float per sample for sample ``k`` of ``light`` (None: everything lit).
@@ -46,7 +60,8 @@ import mitsuba as mi
 
 from mitsuba_plugins import ReliefError
 
-MODES = ("lambert", "bsdf", "phong", "albedo")
+MODES = ("lambert", "bsdf", "phong", "xtoon", "albedo")
+TEXTURE_FILTERS = ("mitsuba", "trilinear")
 
 
 @dataclass
@@ -79,6 +94,34 @@ class Phong:
                               f"not all zero, got {self.attenuation!r}")
         if not self.exponent >= 0:
             raise ReliefError(f"raster: Phong.exponent: expected a number >= 0, got {self.exponent!r}")
+
+
+@dataclass
+class XToon:
+    """Constants of X-Toon shading (``mode='xtoon'``; see :mod:`raster.xtoon`).
+
+    ================ ==========================================================
+    ``texture``      toon map (:class:`raster.texture.Texture` or an (H, W[, C])
+                     array; u = tone, row 0 = full detail); default: the
+                     procedural three-band map of :func:`raster.xtoon.default_toon_texture`
+    ``detail``       'depth' (default), 'orientation' or 'highlight'
+    ``z_min``        depth mode: full detail up to this distance (default: the
+                     nearest visible distance)
+    ``z_max``        depth mode: no detail from here on (default: the farthest)
+    ``r``            orientation mode: D = abs(N.V)^r, default 1
+    ``s``            highlight mode: D = abs(R.V)^s, default 8
+    ``tone_mode``    'clamp' (max(N.L, 0), default) or 'half' ((N.L + 1)/2)
+    ``modulate``     multiply by the diffuse reflectance Od (default False)
+    ================ ==========================================================
+    """
+    texture: object = None
+    detail: str = "depth"
+    z_min: float | None = None
+    z_max: float | None = None
+    r: float = 1.0
+    s: float = 8.0
+    tone_mode: str = "clamp"
+    modulate: bool = False
 
 
 def _spectrum(v):
@@ -125,6 +168,32 @@ def _lattice_generator(count: int):
     return dr.opaque(mi.UInt32, g)
 
 
+def _xtoon(gb, data, si, n, odiff, xt: XToon, valid):
+    from . import xtoon as X
+    lights = [l for l in data.lights if l.samples == 1]
+    if not lights:
+        raise ReliefError("raster: shading 'xtoon' needs a point, spot or directional light")
+    tex = X.default_toon_texture() if xt.texture is None else X.toon_texture(xt.texture)
+    ds, _ = lights[0].emitter.sample_direction(si, mi.Point2f(0.5, 0.5), valid)
+    v = -gb.d
+    n = dr.select(dr.dot(n, v) >= 0, n, -n)
+    if xt.detail == "depth":
+        z_min, z_max = xt.z_min, xt.z_max
+        if z_min is None or z_max is None:
+            lo = float(dr.min(dr.select(valid, gb.t, dr.inf))[0]) if dr.any(valid) else 1.0
+            hi = float(dr.max(dr.select(valid, gb.t, 0.0))[0]) if dr.any(valid) else 2.0
+            z_min = lo if z_min is None else z_min
+            z_max = max(hi, z_min * 1.0001) if z_max is None else z_max
+        value = X.xtoon(tex, n, ds.d, z=gb.t, mode="depth", z_min=z_min, z_max=z_max,
+                        tone_mode=xt.tone_mode)
+    else:
+        value = X.xtoon(tex, n, ds.d, v=v, mode=xt.detail, r=xt.r, s=xt.s, tone_mode=xt.tone_mode)
+    value = mi.Spectrum(value) if not isinstance(value, list) else mi.Spectrum(value[0])
+    if xt.modulate:
+        value = value * odiff
+    return dr.select(valid, value, background(data, gb.d, ~valid))
+
+
 def background(data, d, active) -> mi.Spectrum:
     """Radiance of the scene's environment emitter seen along ``d`` (0 if none)."""
     env = data.environment
@@ -136,11 +205,60 @@ def background(data, d, active) -> mi.Spectrum:
     return dr.select(active, env.eval(si, active), 0.0)
 
 
-def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, visibility=None,
-          sample_index=None) -> mi.Spectrum:
-    """Radiance (or Phong intensity) per G-buffer sample; background where not valid."""
+def _part_mask(gb, k):
+    return gb.valid & (gb.part == k)
+
+
+def diffuse_reflectance(gb, data, si, bsdf, texture_filter: str = "mitsuba"):
+    """Od per sample: Mitsuba's ``eval_diffuse_reflectance``, or with
+    ``texture_filter='trilinear'`` a mipmapped lookup of the parts' bitmaps."""
+    od = bsdf.eval_diffuse_reflectance(si, gb.valid)
+    if texture_filter == "trilinear" and gb.duv_dx is not None:
+        from .texture import Texture
+        for k, part in enumerate(data.parts):   # one masked lookup per textured part
+            m = part.material
+            if m is None or m.reflectance is None:
+                continue
+            tex = Texture.from_mitsuba(m.reflectance, *m.reflectance_modes)
+            active = _part_mask(gb, k)
+            val = tex.sample(gb.uv, gb.duv_dx, gb.duv_dy, active)
+            val = mi.Spectrum(val) if tex.channels in (1, 3) else mi.Spectrum(val[0])
+            od = dr.select(active, val, od)
+    return od
+
+
+def mapped_normals(gb, data, n):
+    """Shading normals with the parts' normal maps applied in the lecture's
+    tangent frame (``n`` where a part has none)."""
+    if gb.tangent is None:
+        return n
+    from .tangent import orthonormalize
+    from .texture import Texture
+    T, B, N, _ = orthonormalize(gb.tangent, n, sign=gb.tangent_sign)
+    for k, part in enumerate(data.parts):
+        m = part.material
+        if m is None or m.normal_map is None:
+            continue
+        active = _part_mask(gb, k)
+        tex = Texture.from_mitsuba(m.normal_map, *m.normal_map_modes)
+        rgb = tex.sample(gb.uv, active=active)
+        c = [2.0 * rgb[i] - 1.0 for i in range(3)]    # n = 2 rgb - 1 in (T, B, N)
+        pert = T * c[0] + B * c[1] + N * c[2]
+        n2 = dr.squared_norm(pert)
+        ok = active & (n2 > 0) & dr.isfinite(n2)   # rgb = 0.5 decodes to 0: keep N
+        n = dr.select(ok, pert * dr.rsqrt(dr.select(ok, n2, 1.0)), n)
+    return n
+
+
+def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon: XToon | None = None,
+          visibility=None, sample_index=None, texture_filter: str = "mitsuba") -> mi.Spectrum:
+    """Radiance (or Phong / X-Toon intensity) per G-buffer sample; background
+    where not valid."""
     if mode not in MODES:
         raise ReliefError(f"raster: shading: expected one of {', '.join(MODES)}, got {mode!r}")
+    if texture_filter not in TEXTURE_FILTERS:
+        raise ReliefError(f"raster: texture_filter: expected one of {', '.join(TEXTURE_FILTERS)}, "
+                          f"got {texture_filter!r}")
     valid = gb.valid
     if not data.parts:
         return background(data, gb.d, ~valid)
@@ -153,7 +271,7 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, visibi
         result = mi.Spectrum(dr.select(valid, emitter.eval(si, valid), 0.0))
     else:
         result = dr.zeros(mi.Spectrum, dr.width(valid))
-    odiff = bsdf.eval_diffuse_reflectance(si, valid)
+    odiff = diffuse_reflectance(gb, data, si, bsdf, texture_filter)
     if mode == "albedo":
         return dr.select(valid, odiff, background(data, gb.d, ~valid))
 
@@ -161,6 +279,10 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, visibi
     two_sided = valid & dr.gather(mi.Bool, data.part_two_sided, gb.part, valid)
     toward_viewer = cos_i >= 0
     n_sh = si.sh_frame.n
+    if mode != "bsdf":      # Mitsuba's wrappers perturb the frame themselves in 'bsdf'
+        n_sh = mapped_normals(gb, data, n_sh)
+    if mode == "xtoon":
+        return _xtoon(gb, data, si, n_sh, odiff, xtoon or XToon(), valid)
     n_view = dr.select(toward_viewer, n_sh, -n_sh)
     lit_side = valid & (toward_viewer | two_sided)
     op = lambda x: dr.opaque(mi.Float, float(x))    # constants as opaque: no recompiles
