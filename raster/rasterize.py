@@ -162,7 +162,7 @@ def depth_planes(c0, c1, c2, camera, target: Target, c=None):
 
 
 def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=None,
-              planes=None, c=None) -> Fragments:
+              planes=None, depth_offset=None, c=None) -> Fragments:
     """Rasterize world-space triangles (corners ``v0, v1, v2``: mi.Point3f) for
     ``camera`` on ``target``; returns every fragment (no depth test).
 
@@ -172,25 +172,30 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
     ``cull``     None, 'back' or 'front': drop triangles facing away from / towards
                  the camera
     ``planes``   precomputed :func:`depth_planes` (optional)
+    ``depth_offset`` UInt32 per triangle: units in the last place subtracted from
+                 its fragments' depth (like glPolygonOffset's units): coplanar
+                 surface-detail polygons (decals) win the depth test over their base
     ============ ====================================================================
     """
     if cull not in (None, "back", "front"):
         raise ReliefError(f"raster: cull: expected None, 'back' or 'front', got {cull!r}")
     c = c or camera.opaque()
     T = dr.width(v0[0])
-    if tri is None:
-        tri = dr.arange(mi.UInt32, T)
     c0, c1, c2 = camera.to_camera(v0, c), camera.to_camera(v1, c), camera.to_camera(v2, c)
     if planes is None:
         planes = depth_planes(c0, c1, c2, camera, target, c)
     pa, pb, pe = planes
     facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
     dr.eval(c0, c1, c2, pa, pb, pe)
-    k0, k1, k2, ktri = _clip.clip(c0, c1, c2, tri, camera, target.grid_w, target.grid_h, target.n, c)
-    return _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, (pa, pb, pe), facing_sign, c)
+    # Clip with internal ids 0..T-1 (they index planes, flip, offsets); report `tri`.
+    k0, k1, k2, ktri = _clip.clip(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target.grid_w,
+                                  target.grid_h, target.n, c)
+    return _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, (pa, pb, pe), facing_sign, c,
+                              tri, depth_offset)
 
 
-def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c):
+def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c,
+                       user_tri=None, depth_offset=None):
     S = float(SUBPIXEL)
     half = S / 2
     W, H = target.grid_w, target.grid_h
@@ -271,6 +276,12 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
     inv_z = dr.fma(dr.gather(mi.Float, pa, tid), mi.Float(gx) + 0.5,
                    dr.fma(dr.gather(mi.Float, pb, tid), mi.Float(gyf) + 0.5, dr.gather(mi.Float, pe, tid)))
     depth = dr.rcp(inv_z)
+    if depth_offset is not None:
+        bits = dr.reinterpret_array(mi.UInt32, depth)
+        off = dr.minimum(dr.gather(mi.UInt32, depth_offset, tid), bits)
+        depth = dr.select(depth > 0, dr.reinterpret_array(mi.Float, bits - off), depth)
+    if user_tri is not None:
+        tid = dr.gather(mi.UInt32, user_tri, tid)
     frags = Fragments(sample=target.sample_index(gx, gyf), tri=tid, depth=depth,
                       front=dr.gather(mi.Bool, front, tri_local))
     # Materialize the stream: consumers (depth test, stencil counts) scatter

@@ -66,15 +66,46 @@ def _check_variant():
                           "(llvm_ad_rgb, cuda_ad_rgb, ...)")
 
 
-def geometry_pass(data, target: Target, *, cull=None, zbuf=None, c=None):
-    """Rasterize every triangle of ``data``; returns (fragments, depth-tested zbuf)."""
+# Depth offset per priority level, in units in the last place of the float
+# depth: coplanar polygons of different shapes differ by a few ULPs of rounding.
+PRIORITY_UNITS = 256
+
+
+def part_offsets(data, priority) -> mi.UInt32 | None:
+    """Per-part depth offsets (UInt32 ULPs) from ``priority``: {shape id or
+    index into scene.shapes(): level >= 0}; higher levels win ties in depth."""
+    if not priority:
+        return None
+    ids = {}
+    for k, part in enumerate(data.parts):
+        ids.setdefault(part.scene_index, []).append(k)
+        ids.setdefault(part.shape.id(), []).append(k)
+    levels = [0] * len(data.parts)
+    for key, level in priority.items():
+        if key not in ids:
+            raise ReliefError(f"raster: priority: no shape {key!r} (give shape ids or indices into "
+                              "scene.shapes())")
+        if not isinstance(level, (int, np.integer)) or not 0 <= level < 1 << 16:
+            raise ReliefError(f"raster: priority[{key!r}]: expected an integer level in [0, 65535], "
+                              f"got {level!r}")
+        for k in ids[key]:
+            levels[k] = int(level)
+    return mi.UInt32([lv * PRIORITY_UNITS for lv in levels])
+
+
+def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, c=None):
+    """Rasterize every triangle of ``data``; returns (fragments, depth-tested zbuf).
+    ``priority``: see :func:`part_offsets` (surface-detail polygons, decals)."""
     P = data.positions
     f0, f1, f2 = data.faces
     v0 = dr.gather(mi.Point3f, P, f0)
     v1 = dr.gather(mi.Point3f, P, f1)
     v2 = dr.gather(mi.Point3f, P, f2)
     flip = dr.gather(mi.Bool, data.part_flip, data.face_part)
-    frags = rasterize.fragments(v0, v1, v2, data.camera, target, flip=flip, cull=cull, c=c)
+    offsets = part_offsets(data, priority)
+    offsets = None if offsets is None else dr.gather(mi.UInt32, offsets, data.face_part)
+    frags = rasterize.fragments(v0, v1, v2, data.camera, target, flip=flip, cull=cull,
+                                depth_offset=offsets, c=c)
     zbuf = rasterize.clear_depth(target) if zbuf is None else zbuf
     return frags, rasterize.depth_test(frags, zbuf)
 
@@ -129,7 +160,7 @@ def _representative(target: Target):
 
 def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None,
            phong: "_shading.Phong | None" = None, xtoon: "_shading.XToon | None" = None,
-           visibility=None, texture_filter: str = "mitsuba",
+           visibility=None, texture_filter: str = "mitsuba", priority: dict | None = None,
            sphere_segments: int = _scene.DEFAULT_SPHERE_SEGMENTS,
            disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = 16) -> Frame:
     """Rasterize ``scene`` (an ``mi.Scene``, or a :class:`raster.scene.SceneData`
@@ -145,6 +176,9 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     ``cull``            None, 'back' or 'front' face culling
     ``phong``           :class:`raster.shading.Phong` constants (mode 'phong')
     ``xtoon``           :class:`raster.shading.XToon` constants (mode 'xtoon')
+    ``priority``        {shape id or index: level}: surface-detail polygons (decals) of a
+                        higher level win over coplanar ones (a depth offset of
+                        PRIORITY_UNITS ULPs per level, like glPolygonOffset)
     ``texture_filter``  'mitsuba' (Mitsuba's bilinear bitmap lookups, default) or
                         'trilinear' (GL mipmapping of diffuse bitmaps, raster.texture)
     ``visibility``      S_i: ``visibility(light, k, si, ds) -> mi.Float`` or None (all lit)
@@ -166,7 +200,7 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     c = cam.opaque()
     H, W = cam.height, cam.width
     if data.parts:
-        _, zbuf = geometry_pass(data, target, cull=cull, c=c)
+        _, zbuf = geometry_pass(data, target, cull=cull, priority=priority, c=c)
     else:
         zbuf = rasterize.clear_depth(target)
     if texture_filter not in _shading.TEXTURE_FILTERS:

@@ -272,3 +272,19 @@ def test_fragment_stream_and_depth_buffer():
     assert np.all(part[tri[both]] == 0)
     assert np.allclose(z[both], 4.5, rtol=1e-5)
     assert np.array_equal(rr.depth_of(zbuf, mi.UInt32(np.arange(256))).numpy()[~valid], np.full((~valid).sum(), np.inf))
+
+
+def test_fragments_report_caller_triangle_ids():
+    """Custom triangle ids travel with the fragments (depth still from the right plane)."""
+    sc = scene({"a": {"type": "rectangle", "to_world": T().translate([0, 0, 0.5])},
+                "b": {"type": "rectangle", "to_world": T().translate([0.3, 0.2, -0.5]).scale(1.3)}},
+               sensor(origin=(0, 0, 5), res=(16, 16)))
+    data = rs.load(sc)
+    target = rr.Target.for_spp(16, 16, 1)
+    v = [dr.gather(mi.Point3f, data.positions, f) for f in data.faces]
+    ids = mi.UInt32([100, 101, 7, 8])
+    frags = rr.fragments(*v, data.camera, target, tri=ids)
+    tri, depth = np.array(frags.tri), np.array(frags.depth)
+    assert set(np.unique(tri)) == {100, 101, 7, 8}
+    np.testing.assert_allclose(depth[tri >= 100], 4.5, rtol=1e-5)
+    np.testing.assert_allclose(depth[tri < 100], 5.5, rtol=1e-5)

@@ -262,3 +262,27 @@ def test_stratified_sample_pattern():
     np.testing.assert_allclose(X[:9], np.tile((np.arange(3) + 0.5) / 3, 3), atol=1e-6)
     np.testing.assert_allclose(Y[:9], np.repeat((np.arange(3) + 0.5) / 3, 3), atol=1e-6)
     np.testing.assert_allclose(X[9:], X[:9] + 1, atol=1e-6)
+
+
+def test_decal_priority_wins_coplanar_ties():
+    """A decal quad coplanar with its base (a differently triangulated, rotated
+    quad in the same plane): with a priority level it is seen wherever Mitsuba's
+    ray cast of the decal alone hits it, and a quad slightly in front still
+    hides both."""
+    plane = T().translate([0.1, 0.0, 0.0]).rotate([1, 0.2, 0], -50)
+    shapes = {"base": {"type": "rectangle", "to_world": plane.rotate([0, 0, 1], 17).scale(1.5)},
+              "decal": {"type": "rectangle", "to_world": plane.translate([0.2, -0.1, 0]).scale(0.5),
+                        "bsdf": diffuse((0.9, 0.1, 0.1))},
+              "cover": {"type": "rectangle", "to_world": plane.translate([-0.4, 0.3, 0.01]).scale(0.3)}}
+    cam = sensor(origin=(0.3, 1.0, 3.0), res=(48, 40))
+    sc = scene(shapes, cam)
+    alone = ray_cast(scene({"decal": shapes["decal"]}, cam))["hit"]
+    cover = ray_cast(scene({"cover": shapes["cover"]}, cam))["hit"]
+    fighting = raster.render(sc, shading="albedo").numpy()["shape_index"]
+    assert (fighting[alone & ~cover] == 1).mean() < 0.9        # z-fighting without a priority
+    f = raster.render(sc, shading="albedo", priority={"decal": 1}).numpy()
+    assert np.all(f["shape_index"][alone & ~cover] == 1)
+    assert np.all(f["shape_index"][cover] == 2)
+    assert np.all(f["shape_index"][~alone & ~cover] != 1)
+    with pytest.raises(ReliefError, match="priority"):
+        raster.render(sc, priority={"nothing": 1})
