@@ -286,3 +286,31 @@ def test_decal_priority_wins_coplanar_ties():
     assert np.all(f["shape_index"][~alone & ~cover] != 1)
     with pytest.raises(ReliefError, match="priority"):
         raster.render(sc, priority={"nothing": 1})
+
+
+def _sky(h=16, w=32):
+    v, u = np.meshgrid((np.arange(h) + 0.5) / h, (np.arange(w) + 0.5) / w, indexing="ij")
+    sky = np.stack([0.3 + 0.2 * np.cos(2 * np.pi * u), 0.4 + 0.3 * (1 - v), 0.5 + 0.1 * np.sin(np.pi * v)], -1)
+    return sky.astype(np.float32)
+
+
+@pytest.mark.parametrize("kind", ["envmap", "relief_envmap", "relief_cubemap"])
+def test_environment_maps_background_and_lighting(kind):
+    """Lat-long and cube-map environments (built-in and relief's): background
+    pixels equal Mitsuba's, a lone diffuse ball is lit like Mitsuba's direct."""
+    if kind == "relief_cubemap":
+        n = 8
+        faces = {f: mi.Bitmap(np.full((n, n, 3), 0.2 + 0.1 * k, np.float32))
+                 for k, f in enumerate(("px", "nx", "py", "ny", "pz", "nz"))}
+        env = {"type": kind, **faces}
+    else:
+        env = {"type": kind, "bitmap": mi.Bitmap(_sky())}
+    sc = scene({"ball": {"type": "sphere", "radius": 0.8, "bsdf": diffuse((0.7, 0.7, 0.7))}, "sky": env},
+               sensor(origin=(0, 0.5, 3.0), res=(32, 24)))
+    ref = _mitsuba(sc, spp=256)
+    f = raster.render(sc, spp=4, light_samples=64).numpy()
+    bg = interior(np.where(f["shape_index"] < 0, 7, -1))
+    # (pixel averages of a smooth map: 4 stratified vs 256 random positions)
+    np.testing.assert_allclose(f["color"][bg], ref[bg], rtol=3e-3, atol=1e-6)
+    m = interior(f["shape_index"])
+    np.testing.assert_allclose(f["color"][m].mean(0), ref[m].mean(0), rtol=0.03)
