@@ -218,11 +218,47 @@ def _mesh_arrays(mesh, M: np.ndarray | None):
     uv = dr.unravel(mi.Point2f, mesh.vertex_texcoords_buffer()) if mesh.has_vertex_texcoords() else None
     f = dr.unravel(mi.Vector3u, mesh.faces_buffer())
     if M is not None:
-        T = mi.Transform4f(M.tolist())
+        T = _opaque_transform(M)
         p = T @ p
         if n is not None:
             n = mi.Vector3f(T @ mi.Normal3f(n))
     return p, n, uv, (f[0], f[1], f[2])
+
+
+_FACES: dict = {}
+
+
+def _cached_faces(kind: str, *res):
+    """Index buffers of the tessellations (static topology, built once per
+    variant and resolution with numpy and kept: fresh host buffers would change
+    the kernels' alignment and recompile them)."""
+    key = (mi.variant(), kind) + res
+    if key not in _FACES:
+        if kind == "sphere":
+            n_phi, n_theta = res
+            ii, jj = np.meshgrid(np.arange(n_theta), np.arange(n_phi), indexing="ij")
+            v00 = ii * (n_phi + 1) + jj
+            v01, v10 = v00 + 1, v00 + (n_phi + 1)
+            v11 = v10 + 1
+            top = np.stack([v00, v10, v11], -1)   # (theta_i, theta_i+1) quad, first half
+            bot = np.stack([v00, v11, v01], -1)   # ...second half; pole halves are degenerate
+            tris = np.concatenate([top[ii < n_theta - 1], bot[ii > 0]])
+        else:
+            (n_seg,) = res
+            k = np.arange(n_seg)
+            tris = np.stack([np.zeros_like(k), k + 1, (k + 1) % n_seg + 1], -1)
+        tris = tris.astype(np.uint32)
+        faces = tuple(mi.UInt32(np.ascontiguousarray(tris[:, c])) for c in range(3))
+        dr.eval(faces)
+        _FACES[key] = faces
+    return _FACES[key]
+
+
+def _opaque_transform(M: np.ndarray) -> mi.Transform4f:
+    """A transform whose entries enter kernels as opaque values: moving a shape
+    (or an instance) does not recompile the tessellation kernels."""
+    return mi.Transform4f(mi.Matrix4f([[dr.opaque(mi.Float, float(M[i, j])) for j in range(4)]
+                                       for i in range(4)]))
 
 
 def _sphere_arrays(segments: int, to_world: np.ndarray):
@@ -240,20 +276,11 @@ def _sphere_arrays(segments: int, to_world: np.ndarray):
     sp, cp = dr.sincos(phi)
     local = mi.Point3f(st * cp, st * sp, ct)
     uv = (mi.Float(j) * (1.0 / n_phi), mi.Float(i) * (1.0 / n_theta))
-    # Index buffers are static topology: numpy is fine here (not per frame).
-    ii, jj = np.meshgrid(np.arange(n_theta), np.arange(n_phi), indexing="ij")
-    v00 = ii * (n_phi + 1) + jj
-    v01, v10 = v00 + 1, v00 + (n_phi + 1)
-    v11 = v10 + 1
-    top = np.stack([v00, v10, v11], -1)          # (theta_i, theta_i+1) quad, first half
-    bot = np.stack([v00, v11, v01], -1)
-    tris = np.concatenate([top[ii < n_theta - 1], bot[ii > 0]]).astype(np.uint32)
-    T = mi.Transform4f(to_world.tolist())
+    T = _opaque_transform(to_world)
     p = T @ local
     n = mi.Vector3f(T @ mi.Normal3f(local))
     n = dr.normalize(n)
-    faces = tuple(mi.UInt32(tris[:, k]) for k in range(3))
-    return p, n, uv, faces
+    return p, n, uv, _cached_faces("sphere", n_phi, n_theta)
 
 
 def _disk_arrays(segments: int, to_world: np.ndarray):
@@ -265,13 +292,10 @@ def _disk_arrays(segments: int, to_world: np.ndarray):
     centre = (idx == 0)
     local = mi.Point3f(dr.select(centre, 0.0, cp), dr.select(centre, 0.0, sp), 0.0)
     uv = (dr.select(centre, 0.0, 1.0), dr.select(centre, 0.0, mi.Float(idx - 1) * (1.0 / n_seg)))
-    k = np.arange(n_seg, dtype=np.uint32)
-    tris = np.stack([np.zeros_like(k), k + 1, (k + 1) % n_seg + 1], -1)
-    T = mi.Transform4f(to_world.tolist())
+    T = _opaque_transform(to_world)
     p = T @ local
     n = dr.normalize(mi.Vector3f(T @ mi.Normal3f(0.0, 0.0, 1.0))) + dr.zeros(mi.Vector3f, n_seg + 1)
-    faces = tuple(mi.UInt32(tris[:, c]) for c in range(3))
-    return p, n, uv, faces
+    return p, n, uv, _cached_faces("disk", n_seg)
 
 
 def _shape_to_world(shape) -> np.ndarray:

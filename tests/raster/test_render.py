@@ -314,3 +314,30 @@ def test_environment_maps_background_and_lighting(kind):
     np.testing.assert_allclose(f["color"][bg], ref[bg], rtol=3e-3, atol=1e-6)
     m = interior(f["shape_index"])
     np.testing.assert_allclose(f["color"][m].mean(0), ref[m].mean(0), rtol=0.03)
+
+
+def test_moving_camera_lights_and_shapes_does_not_recompile():
+    """Per-frame values enter the kernels as opaque scalars: after moving the
+    camera, a light and a sphere through mi.traverse, the frame runs the very
+    same kernels (same hashes)."""
+    sc = scene({"ball": {"type": "sphere", "center": [0, 0, 0], "radius": 0.6, "bsdf": diffuse((0.3, 0.4, 0.5))},
+                "box": {"type": "cube", "to_world": T().translate([1, 0, 0]).scale(0.3)},
+                "bulb": {"type": "point", "position": [1, 2.0, 3]}}, sensor(res=(32, 24)))
+    params = mi.traverse(sc)
+
+    def kernels(k):
+        params["sensor.to_world"] = T().look_at(origin=[0.2 * k, 0.5, 3.0 + 0.1 * k], target=[0, 0, 0], up=[0, 1, 0])
+        params["bulb.position"] = mi.Point3f(1.0, 2.0 + k, 3.0)
+        params["ball.to_world"] = T().translate([0.1 * k, 0, 0]).scale(0.5 + 0.1 * k)
+        params.update()
+        dr.kernel_history()
+        raster.render(sc).numpy()
+        return {h["hash"] for h in dr.kernel_history() if h["type"] == dr.KernelType.JIT}
+
+    flag = dr.flag(dr.JitFlag.KernelHistory)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        kernels(0)
+        assert kernels(1) == kernels(2)
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, flag)
