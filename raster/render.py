@@ -23,6 +23,7 @@ from mitsuba_plugins import ReliefError
 from . import interpolate, rasterize
 from . import shading as _shading
 from . import scene as _scene
+from . import transparency as _transparency
 from .rasterize import Target
 
 
@@ -162,7 +163,8 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
            phong: "_shading.Phong | None" = None, xtoon: "_shading.XToon | None" = None,
            visibility=None, texture_filter: str = "mitsuba", priority: dict | None = None,
            sphere_segments: int = _scene.DEFAULT_SPHERE_SEGMENTS,
-           disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = 16) -> Frame:
+           disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = 16,
+           transparency: str | None = "exact", layers: int = 8) -> Frame:
     """Rasterize ``scene`` (an ``mi.Scene``, or a :class:`raster.scene.SceneData`
     from :func:`raster.scene.load` to reuse an import) as seen by ``sensor``.
 
@@ -185,9 +187,14 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     ``sphere_segments`` tessellation of spheres (default 64 around, 32 rings)
     ``disk_segments``   triangles per disk (default 64)
     ``light_samples``   fixed samples per area/environment emitter (default 16)
+    ``transparency``    surfaces with a null lobe (relief_filter, mask): 'sorted', 'multipass',
+                        'peel' or 'exact' (default; see :mod:`raster.transparency`), None:
+                        drawn opaque; dielectrics refract the environment unless None
+    ``layers``          most transparent layers composited per sample (default 8)
     =================== =================================================================
     """
     _check_variant()
+    _transparency.check(transparency, layers)
     if isinstance(scene, _scene.SceneData):
         data = scene
     else:
@@ -200,15 +207,19 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     c = cam.opaque()
     H, W = cam.height, cam.width
     if data.parts:
-        _, zbuf = geometry_pass(data, target, cull=cull, priority=priority, c=c)
+        frags, zbuf = geometry_pass(data, target, cull=cull, priority=priority, c=c)
     else:
-        zbuf = rasterize.clear_depth(target)
+        frags, zbuf = None, rasterize.clear_depth(target)
     if texture_filter not in _shading.TEXTURE_FILTERS:
         raise ReliefError(f"raster: texture_filter: expected one of {', '.join(_shading.TEXTURE_FILTERS)}, "
                           f"got {texture_filter!r}")
     gb = gbuffer_pass(data, target, zbuf, c=c, differentials=texture_filter == "trilinear")
     color = _shading.shade(gb, data, shading, phong=phong, xtoon=xtoon, visibility=visibility,
                            texture_filter=texture_filter)
+    if transparency is not None and _transparency.needed(data):
+        color = _transparency.render_color(
+            data, target, frags, method=transparency, layers=layers, mode=shading, c=c, zbuf=zbuf, gb=gb,
+            color=color, phong=phong, xtoon=xtoon, visibility=visibility, texture_filter=texture_filter).color
     color = resolve_samples(target, color)
     rep = _representative(target)
     # AOVs: the representative sample of each pixel

@@ -161,14 +161,7 @@ def shade_surface(data, target, mats: Materials, valid, key, samples, *, mode="l
     null transmission."""
     c = c or data.camera.opaque()
     valid = mi.Bool(valid)
-    tri = mi.UInt32(key & mi.UInt64(0xFFFFFFFF))
-    tri = dr.select(valid, tri, 0)
-    z = dr.reinterpret_array(mi.Float, mi.UInt32(key >> 32))
-    X, Y = target.sample_position(samples)
-    o, d = data.camera.ray(X, Y, c, scale=target.n)
-    R = c["R"]
-    cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
-    gb = interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis)
+    gb = _gbuffer(data, target, valid, key, samples, c, options.get("texture_filter") == "trilinear")
     i1 = _shading.shade(gb, data, mode, sample_index=samples, **options)
     si = _shading.surface_interaction(gb, data)
     T = si.shape.bsdf().eval_null_transmission(si, valid)
@@ -186,6 +179,24 @@ def shade_surface(data, target, mats: Materials, valid, key, samples, *, mode="l
     else:
         col = w1 * i1
     return Surface(dr.select(valid, col, 0.0), dr.select(valid, T, 1.0))
+
+
+def _gbuffer(data, target, valid, key, samples, c, differentials=False):
+    """G-buffer of the fragments ``key`` at ``samples`` (any subset of the
+    target's samples, repeats allowed), like :func:`raster.render.gbuffer_pass`."""
+    tri = dr.select(valid, mi.UInt32(key & mi.UInt64(0xFFFFFFFF)), 0)
+    z = dr.reinterpret_array(mi.Float, mi.UInt32(key >> 32))
+    X, Y = target.sample_position(samples)
+    o, d = data.camera.ray(X, Y, c, scale=target.n)
+    R = c["R"]
+    cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
+    diffs = None
+    if differentials:
+        # one pixel right/down, as render.gbuffer_pass (mipmap level of detail)
+        cam = data.camera
+        diffs = (mi.Vector3f(*[R[i][0] * (1.0 / (cam.width * c["ax"])) * cos_axis for i in range(3)]),
+                 mi.Vector3f(*[R[i][1] * (1.0 / (cam.height * c["ay"])) * cos_axis for i in range(3)]))
+    return interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis, differentials=diffs)
 
 
 def transparent_fragments(frags, data, mats: Materials, opaque_key):
@@ -291,28 +302,27 @@ def check(method, layers):
 
 
 def layers_of(data, target: Target, frags, *, mode="lambert", c=None, refract=True,
-              **options) -> Layers:
+              zbuf=None, gb=None, color=None, **options) -> Layers:
     """The opaque pass (z-buffer of the surfaces without a null lobe, shading
     with ``mode``/``options`` as :func:`raster.shading.shade`, refraction of the
-    environment by dielectrics) and the transparent fragments in front of it."""
+    environment by dielectrics) and the transparent fragments in front of it.
+    ``zbuf``, ``gb``, ``color``: the frame's depth test, G-buffer and shading of
+    all surfaces, reused as the opaque pass when nothing is transparent."""
     from . import refraction
+    from .render import gbuffer_pass
     c = c or data.camera.opaque()
     mats = materials(data)
-    zbuf = rasterize.clear_depth(target)
-    if frags is not None and len(frags) > 0:
-        part = dr.gather(mi.UInt32, data.face_part, frags.tri)
-        zbuf = rasterize.depth_test(frags, zbuf, active=~dr.gather(mi.Bool, mats.transparent, part))
-    valid, tri, z = rasterize.resolve(zbuf)
-    X, Y = target.sample_position(dr.arange(mi.UInt32, target.size))
-    o, d = data.camera.ray(X, Y, c, scale=target.n)
-    R = c["R"]
-    cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
-    gb = interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis)
-    opaque = _shading.shade(gb, data, mode, **options)
+    if mats.count or zbuf is None or gb is None or color is None:
+        zbuf = rasterize.clear_depth(target)
+        if frags is not None and len(frags) > 0:
+            part = dr.gather(mi.UInt32, data.face_part, frags.tri)
+            zbuf = rasterize.depth_test(frags, zbuf, active=~dr.gather(mi.Bool, mats.transparent, part))
+        gb = gbuffer_pass(data, target, zbuf, c=c, differentials=options.get("texture_filter") == "trilinear")
+        color = _shading.shade(gb, data, mode, **options)
     if refract:
-        opaque = refraction.apply(data, target, gb, zbuf, frags, opaque, c=c)
+        color = refraction.apply(data, target, gb, zbuf, frags, color, c=c)
     sample, key, front = transparent_fragments(frags, data, mats, zbuf)
-    return Layers(data, target, c, sample, key, front, zbuf, opaque, mats, mode, options)
+    return Layers(data, target, c, sample, key, front, zbuf, color, mats, mode, options)
 
 
 def composite(L: Layers, method: str = "exact", layers: int = 8) -> Result:
@@ -341,8 +351,9 @@ def needed(data) -> bool:
 
 
 def render_color(data, target: Target, frags, *, method="exact", layers=8, mode="lambert",
-                 c=None, **options) -> Result:
-    """Colour per sample of a whole frame: opaque pass, then ``method``."""
+                 c=None, zbuf=None, gb=None, color=None, **options) -> Result:
+    """Colour per sample of a whole frame: the opaque pass, then ``method``
+    (arguments as :func:`layers_of` and :func:`composite`)."""
     check(method, layers)
-    L = layers_of(data, target, frags, mode=mode, c=c, **options)
+    L = layers_of(data, target, frags, mode=mode, c=c, zbuf=zbuf, gb=gb, color=color, **options)
     return composite(L, method, layers)

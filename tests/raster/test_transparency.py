@@ -289,3 +289,22 @@ def test_bad_arguments_are_clear_errors(kw, match):
     tgt = Target.for_spp(8, 6, 1)
     with pytest.raises(ReliefError, match=match):
         tr.render_color(data, tgt, None, **{"method": "exact", "layers": 8, **kw})
+
+
+@pytest.mark.parametrize("method", tr.METHODS)
+def test_render_integrates_every_method(method):
+    sc = _stack("filtered")
+    ours = raster.render(sc, spp=4, shading="albedo", transparency=method).numpy()
+    direct, _ = _colors(sc, method, spp=4)
+    assert np.allclose(ours["color"], direct, atol=1e-6)
+    # AOVs stay those of the nearest surface, transparent or not
+    assert (ours["shape_index"] == 0).all()
+    opaque = raster.render(sc, shading="albedo", transparency=None).numpy()["color"]
+    assert np.allclose(opaque, R_A, atol=1e-6)
+
+
+def test_render_rejects_bad_transparency_arguments():
+    with pytest.raises(ReliefError, match="transparency"):
+        raster.render(_stack(), transparency="depth")
+    with pytest.raises(ReliefError, match="layers"):
+        raster.render(_stack(), layers=-1)
