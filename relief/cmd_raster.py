@@ -23,6 +23,10 @@ def add_parser(sub):
     p.add_argument("--shading", default="lambert", help="lambert (default), bsdf, phong or albedo")
     p.add_argument("--sensor", type=int, default=0, help="index of the scene's sensor (default 0)")
     p.add_argument("--cull", default=None, choices=("back", "front"), help="face culling (default none)")
+    p.add_argument("--transparency", default="exact", choices=("sorted", "multipass", "peel", "exact", "none"),
+                   help="compositing of transparent surfaces (relief_filter, mask); none: drawn opaque, "
+                        "no refraction (default exact)")
+    p.add_argument("--layers", type=int, default=8, help="most transparent layers per sample (default 8)")
     p.set_defaults(func=run)
 
 
@@ -67,7 +71,9 @@ def run(args):
         raise ReliefError(f"--spp: expected a positive square number, got {args.spp}")
     scene = load_scene(args.scene, args.variant)
     import raster
-    frame = raster.render(scene, spp=args.spp, shading=args.shading, sensor=args.sensor, cull=args.cull)
+    frame = raster.render(scene, spp=args.spp, shading=args.shading, sensor=args.sensor, cull=args.cull,
+                          transparency=None if args.transparency == "none" else args.transparency,
+                          layers=args.layers)
     out = frame.numpy()
     layers = {a: out[a] for a in aovs}
     for path in write_layers(args.output, out["color"], layers):

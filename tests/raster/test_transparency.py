@@ -308,3 +308,26 @@ def test_render_rejects_bad_transparency_arguments():
         raster.render(_stack(), transparency="depth")
     with pytest.raises(ReliefError, match="layers"):
         raster.render(_stack(), layers=-1)
+
+
+def test_cli_transparency_flag(tmp_path):
+    import OpenEXR
+    from relief.cli import main
+    xml = """<scene version="3.0.0">
+        <sensor type="perspective"><float name="fov" value="30"/>
+            <transform name="to_world"><lookat origin="0, 0, 5" target="0, 0, 0" up="0, 1, 0"/></transform>
+            <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="6"/></film></sensor>
+        <shape type="rectangle"><transform name="to_world"><scale value="4"/></transform>
+            <bsdf type="relief_filter"><float name="transmission" value="0.75"/>
+                <bsdf type="diffuse"><rgb name="reflectance" value="0.8, 0.4, 0.2"/></bsdf></bsdf></shape>
+        <shape type="rectangle"><transform name="to_world"><scale value="4"/><translate z="-1"/></transform>
+            <bsdf type="diffuse"><rgb name="reflectance" value="0.5, 0.45, 0.4"/></bsdf></shape>
+    </scene>"""
+    path = tmp_path / "s.xml"
+    path.write_text(xml)
+    for method, expect in (("multipass", 0.25 * R_A + 0.75 * BACK), ("none", R_A)):
+        out = tmp_path / f"{method}.exr"
+        assert main(["raster", str(path), "-o", str(out), "--shading", "albedo",
+                     "--transparency", method, "--layers", "3"]) == 0
+        rgb = np.array(OpenEXR.File(str(out)).channels()["RGB"].pixels)
+        assert np.allclose(rgb, expect, atol=1e-6), method
