@@ -2,6 +2,8 @@
 integrator (point, directional, spot, area and environment emitters, a bitmap
 texture), the lecture's Phong model vs its formula evaluated on Mitsuba ray
 casts, gradients vs finite differences, bad input."""
+import gc
+
 import drjit as dr
 import mitsuba as mi
 import numpy as np
@@ -330,6 +332,9 @@ def test_moving_camera_lights_and_shapes_does_not_recompile():
         params["bulb.position"] = mi.Point3f(1.0, 2.0 + k, 3.0)
         params["ball.to_world"] = T().translate([0.1 * k, 0, 0]).scale(0.5 + 0.1 * k)
         params.update()
+        # Dr.Jit sizes virtual-call tables by the live instance registry: let
+        # earlier tests' objects go first, so that only our values differ.
+        gc.collect()
         dr.kernel_history()
         raster.render(sc).numpy()
         return {h["hash"] for h in dr.kernel_history() if h["type"] == dr.KernelType.JIT}
