@@ -53,6 +53,13 @@ def _restore_python_plugins(xml: str) -> str:
             if child.tag == "string" and child.get("name") == _MARK:
                 parent.set("type", child.get("value"))
                 parent.remove(child)
+    # top-level objects are named by ``id`` in XML (their traverse prefix),
+    # the writer gives them the dict key as ``name``
+    for child in root:
+        if child.get("name") is not None and child.tag not in ("default", "integer", "float", "string",
+                                                               "boolean", "rgb", "vector", "point",
+                                                               "transform"):
+            child.set("id", child.attrib.pop("name"))
     ET.indent(root, space="    ")
     return ET.tostring(root, encoding="unicode") + "\n"
 

@@ -20,6 +20,13 @@ def test_xml_export_renders_like_the_dict(tmp_path, name):
     assert np.mean(~np.isclose(a, b, rtol=1e-4, atol=1e-6)) < 0.01
 
 
+@pytest.mark.parametrize("name", ["default", "glass"])
+def test_xml_export_keeps_traverse_keys(tmp_path, name):
+    export_xml(scenes.build(name), str(tmp_path / "s.xml"))
+    xml_keys = set(mi.traverse(mi.load_file(str(tmp_path / "s.xml"))).keys())
+    assert xml_keys == set(mi.traverse(mi.load_dict(scenes.build(name))).keys())
+
+
 def test_every_builder_loads():
     for name in scenes.names():
         assert mi.load_dict(scenes.build(name)) is not None
