@@ -23,6 +23,7 @@ from mitsuba_plugins import ReliefError
 from . import interpolate, rasterize
 from . import shading as _shading
 from . import scene as _scene
+from . import shadows as _shadows
 from . import transparency as _transparency
 from .rasterize import Target
 
@@ -39,6 +40,10 @@ class Frame:
     ``normal``      (H, W, 3) world-space shading normal (0 on background)
     ``uv``          (H, W, 2) texture coordinates (0 on background)
     ``shape_index`` (H, W) int32 index into ``scene.shapes()``, -1 on background
+    ``lit``         (H, W, L) per light of ``scene.emitters()``: the fraction of the
+                    light reaching the visible point (0 or 1 per sample for point
+                    lights, box-filtered; 1 without shadows or on background)
+    ``stencil``     (H, W) uint32 stencil of the last shadow-volume pass (zeros else)
     =============== ===============================================================
 
     AOVs (depth, normal, uv, shape_index) come from one sample per pixel: the
@@ -50,9 +55,12 @@ class Frame:
     normal: object
     uv: object
     shape_index: object
+    lit: object = None        # (H, W, L) per light, fraction reaching the point (raster.shadows)
+    stencil: object = None    # (H, W) stencil of the last shadow-volume pass
 
     def numpy(self) -> dict:
-        return {k: np.asarray(getattr(self, k)) for k in ("color", "depth", "normal", "uv", "shape_index")}
+        return {k: np.asarray(getattr(self, k)) for k in ("color", "depth", "normal", "uv", "shape_index",
+                                                           "lit", "stencil") if getattr(self, k) is not None}
 
 
 def _check_variant():
@@ -164,7 +172,8 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
            visibility=None, texture_filter: str = "mitsuba", priority: dict | None = None,
            sphere_segments: int = _scene.DEFAULT_SPHERE_SEGMENTS,
            disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = 16,
-           transparency: str | None = "exact", layers: int = 8) -> Frame:
+           transparency: str | None = "exact", layers: int = 8,
+           shadows: str = "none", shadow_map=None) -> Frame:
     """Rasterize ``scene`` (an ``mi.Scene``, or a :class:`raster.scene.SceneData`
     from :func:`raster.scene.load` to reuse an import) as seen by ``sensor``.
 
@@ -187,6 +196,11 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     ``sphere_segments`` tessellation of spheres (default 64 around, 32 rings)
     ``disk_segments``   triangles per disk (default 64)
     ``light_samples``   fixed samples per area/environment emitter (default 16)
+    ``shadows``         'none', 'map', 'volume-zpass', 'volume-zfail', 'volume-xor': S_i per
+                        light (raster.shadows); area/environment emitters get soft
+                        shadows, ``light_samples`` hard shadows accumulated
+    ``shadow_map``      :class:`raster.shadow_map.Settings` (resolution, bias, slope_bias,
+                        back_faces, pcf) for ``shadows='map'``
     ``transparency``    surfaces with a null lobe (relief_filter, mask): 'sorted', 'multipass',
                         'peel' or 'exact' (default; see :mod:`raster.transparency`), None:
                         drawn opaque; dielectrics refract the environment unless None
@@ -214,8 +228,14 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
         raise ReliefError(f"raster: texture_filter: expected one of {', '.join(_shading.TEXTURE_FILTERS)}, "
                           f"got {texture_filter!r}")
     gb = gbuffer_pass(data, target, zbuf, c=c, differentials=texture_filter == "trilinear")
+    # Shadows (raster.shadows): S_i per light through the visibility callback.
+    offsets = part_offsets(data, priority)
+    shadow_pass = _shadows.ShadowPass(
+        data, target, zbuf, gb, shadows, shadow_map, c=c,
+        face_offsets=None if offsets is None else dr.gather(mi.UInt32, offsets, data.face_part))
+    visibility = shadow_pass.combined(visibility)
     color = _shading.shade(gb, data, shading, phong=phong, xtoon=xtoon, visibility=visibility,
-                           texture_filter=texture_filter)
+                           texture_filter=texture_filter, sample_index=shadow_pass.sample_index)
     if transparency is not None and _transparency.needed(data):
         color = _transparency.render_color(
             data, target, frags, method=transparency, layers=layers, mode=shading, c=c, zbuf=zbuf, gb=gb,
@@ -238,4 +258,5 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
         normal=mi.TensorXf(dr.ravel(normal), shape=(H, W, 3)),
         uv=mi.TensorXf(dr.ravel(uv), shape=(H, W, 2)),
         shape_index=mi.TensorXi(shape_index, shape=(H, W)),
+        lit=shadow_pass.lit(), stencil=shadow_pass.stencil_image(),
     )

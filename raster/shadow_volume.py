@@ -1,0 +1,537 @@
+"""Stencil shadow volumes (the lecture's "Shadows with Shadow Volumes" and
+"Stenciled Shadow Volumes": depth pass, depth fail, exclusive or).
+
+Construction, per light (a point ``L`` or a direction towards the light):
+
+* **Topology** (host, once per scene import, :func:`topology`): vertices welded
+  by exact position within each part (Mitsuba duplicates vertices along uv /
+  normal seams), an edge table with every half-edge ``(edge, face, sign)``
+  (sign +1 when the face runs along the edge from its lower to its higher
+  vertex id); a part is *closed* when every edge has exactly two half-edges
+  of opposite sign.
+* **Caps**: each face gets a cap coefficient ``sigma``.  Closed parts: 1 for
+  faces turned towards the light, 0 otherwise, minus 1 for every face when the
+  light is inside the part (winding number from the faces' solid angles, Van
+  Oosterom & Strackee): then the caps are the far faces, turned round.  Open
+  or non-manifold parts: +1 towards the light, -1 away from it (every face is
+  an occluder, turned to face the light).  A cap with ``sigma = -1`` is the
+  face with reversed winding.
+* **Silhouette edges**: edge coefficient ``c_e = sum over half-edges of sign *
+  sigma(face)``: 0 between two caps of the same orientation, +-1 on the
+  lecture's silhouette edges (one face towards the light, one away) and on
+  boundary edges, other values on non-manifold edges.  Each edge with
+  ``c_e != 0`` is extruded ``|c_e|`` times into a quad ``(b, a, a_inf, b_inf)``
+  wound outwards (``a -> b`` the edge as the caps run along it).
+* **Extrusion to infinity**: ``a_inf`` is the homogeneous point ``(a - L, 0)``
+  (``(-direction, 0)`` for directional lights).  Volume polygons are clipped
+  in homogeneous camera coordinates against the near plane and the
+  rasterizer's guard band (there is no far plane: GL's infinite projection /
+  depth clamp); every clipped or infinite vertex is then replaced by a finite
+  point on the same eye ray, which projects identically, and each triangle's
+  depth is taken from its true plane: the plane through ``L, a, b`` for side
+  quads, the face's own plane for front caps (bit-identical to the scene's
+  depth pass), depth +inf for back caps (the face projected to infinity).
+  Vertices that are not clipped keep the exact camera coordinates of the depth
+  pass, so caps cover exactly the samples their faces cover.
+* **Front cap** (the caps) and **back cap** (the caps projected to infinity,
+  reversed) close the volume for depth-fail; directional lights need no back
+  cap (all infinite vertices coincide).
+
+Counting (one two-sided stencil draw each, :mod:`raster.stencil`; the
+lecture's two culled passes give the same counts, see the tests):
+
+========== ==============================================================
+``zpass``  front faces INCR_WRAP, back faces DECR_WRAP where the depth test
+           (less) passes; side quads only.  Wrong where the camera's near
+           plane cuts a volume (the count would have to start at 1).
+``zfail``  back faces INCR_WRAP, front faces DECR_WRAP where the depth test
+           fails (Carmack's reverse); side quads + front and back caps.
+``xor``    INVERT with write mask 1 where the depth test passes (parity);
+           side quads only.  Right only where volumes do not overlap.
+========== ==============================================================
+
+A visible sample is in shadow where the stencil is not 0.  Counters wrap
+modulo 2^bits like GL's 8-bit stencil (``bits``, default 8).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from mitsuba_plugins import ReliefError
+
+from . import clip as _clip
+from . import rasterize
+from . import stencil as _stencil
+
+METHODS = ("zpass", "zfail", "xor")
+# Side quads, front caps and back caps in the volume triangle list.
+SIDE, FRONT_CAP, BACK_CAP = 0, 1, 2
+
+
+@dataclass
+class HardLight:
+    """A point light at ``position`` or a directional light shining along
+    ``-direction`` (``direction`` points towards the light); numpy float64 (3,)."""
+    kind: str
+    position: np.ndarray | None = None
+    direction: np.ndarray | None = None
+
+    @classmethod
+    def point(cls, p) -> "HardLight":
+        return cls("point", position=np.asarray(p, np.float64).reshape(3))
+
+    @classmethod
+    def directional(cls, towards_light) -> "HardLight":
+        d = np.asarray(towards_light, np.float64).reshape(3)
+        n = np.linalg.norm(d)
+        if not n > 0:
+            raise ReliefError(f"raster.shadow_volume: directional light: zero direction {d.tolist()}")
+        return cls("directional", direction=d / n)
+
+
+# -- topology ---------------------------------------------------------------------
+
+@dataclass
+class Topology:
+    """Static connectivity of a SceneData's triangles (see the module docstring).
+
+    ============== ================================================================
+    ``edge_a/b``   UInt32 vertex ids (welded representatives) of each edge, a < b
+    ``he_edge``    UInt32 edge of each half-edge; ``he_face``: its face;
+                   ``he_sign``: Int32 +1 if the face runs a -> b, else -1
+    ``face_closed`` Bool per face: its part is closed
+    ``part_closed`` list of bool per part
+    ``edge_count`` number of edges
+    ============== ================================================================
+    """
+    edge_a: mi.UInt32
+    edge_b: mi.UInt32
+    he_edge: mi.UInt32
+    he_face: mi.UInt32
+    he_sign: mi.Int32
+    face_closed: mi.Bool
+    part_closed: list
+    edge_count: int
+
+
+def topology(data) -> Topology:
+    """Edge table of ``data`` (a raster.scene.SceneData), cached on it."""
+    cached = data.__dict__.get("_relief_topology")
+    if cached is not None:
+        return cached
+    T = data.triangle_count
+    if T == 0:
+        z = dr.zeros(mi.UInt32, 0)
+        topo = Topology(z, z, z, z, dr.zeros(mi.Int32, 0), dr.zeros(mi.Bool, 0), [], 0)
+        data.__dict__["_relief_topology"] = topo
+        return topo
+    # Static topology: numpy on the host, once.
+    P = np.ascontiguousarray(np.stack([np.array(data.positions[i], dtype=np.float32) for i in range(3)], -1))
+    faces = np.stack([np.array(f, dtype=np.int64) for f in data.faces], -1)
+    fpart = np.array(data.face_part, dtype=np.int64)
+    vpart = np.zeros(len(P), np.int64)
+    vpart[faces.ravel()] = np.repeat(fpart, 3)
+    key = np.concatenate([vpart[:, None].astype(np.uint32), P.view(np.uint32)], 1)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    rep = first[inv.ravel()]
+    W = rep[faces]                                              # welded corners (F, 3)
+    a = W[:, [0, 1, 2]].ravel()
+    b = W[:, [1, 2, 0]].ravel()
+    hf = np.repeat(np.arange(T), 3)
+    ok = a != b                                                 # drop collapsed edges
+    a, b, hf = a[ok], b[ok], hf[ok]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    sign = np.where(a < b, 1, -1)
+    ekeys, he_edge = np.unique(np.stack([lo, hi], 1), axis=0, return_inverse=True)
+    he_edge = he_edge.ravel()
+    E = len(ekeys)
+    count = np.bincount(he_edge, minlength=E)
+    ssum = np.bincount(he_edge, weights=sign, minlength=E)
+    edge_ok = (count == 2) & (ssum == 0)
+    nparts = len(data.parts)
+    epart = fpart[hf]
+    part_bad = np.zeros(nparts, bool)
+    np.logical_or.at(part_bad, epart, ~edge_ok[he_edge])
+    part_closed = [(not part_bad[i]) and data.parts[i].triangle_count > 0 for i in range(nparts)]
+    topo = Topology(
+        edge_a=mi.UInt32(ekeys[:, 0].astype(np.uint32)), edge_b=mi.UInt32(ekeys[:, 1].astype(np.uint32)),
+        he_edge=mi.UInt32(he_edge.astype(np.uint32)), he_face=mi.UInt32(hf.astype(np.uint32)),
+        he_sign=mi.Int32(sign.astype(np.int32)),
+        face_closed=mi.Bool(np.array(part_closed, bool)[fpart]),
+        part_closed=part_closed, edge_count=E)
+    data.__dict__["_relief_topology"] = topo
+    return topo
+
+
+# -- volume geometry ----------------------------------------------------------------
+
+def _light_opaque(light: HardLight):
+    v = light.position if light.kind == "point" else light.direction
+    return mi.Point3f(*[dr.opaque(mi.Float, float(x)) for x in v])
+
+
+def _face_corners(data):
+    f0, f1, f2 = data.faces
+    P = data.positions
+    return dr.gather(mi.Point3f, P, f0), dr.gather(mi.Point3f, P, f1), dr.gather(mi.Point3f, P, f2)
+
+
+def _solid_angle(a, b, c):
+    # Van Oosterom & Strackee (1983): tan(omega / 2) = det / (|a||b||c| + (a.b)|c| + (a.c)|b| + (b.c)|a|)
+    la, lb, lc = dr.norm(a), dr.norm(b), dr.norm(c)
+    det = dr.dot(a, dr.cross(b, c))
+    den = la * lb * lc + dr.dot(a, b) * lc + dr.dot(a, c) * lb + dr.dot(b, c) * la
+    return 2.0 * dr.atan2(det, den)
+
+
+def cap_coefficients(data, light: HardLight, *, exclude_parts=()):
+    """Int32 ``sigma`` per face (see the module docstring)."""
+    topo = topology(data)
+    v0, v1, v2 = _face_corners(data)
+    Lp = _light_opaque(light)
+    n = dr.cross(v1 - v0, v2 - v0)
+    side = dr.dot(n, Lp - v0) if light.kind == "point" else dr.dot(n, mi.Vector3f(Lp))
+    toward = side > 0
+    away = side < 0
+    sigma_open = dr.select(toward, 1, dr.select(away, -1, 0))
+    sigma_closed = mi.Int32(dr.select(toward, 1, 0))
+    if light.kind == "point" and any(topo.part_closed):
+        # winding number of each closed part around the light
+        om = _solid_angle(v0 - Lp, v1 - Lp, v2 - Lp)
+        wsum = dr.zeros(mi.Float, len(data.parts))
+        dr.scatter_reduce(dr.ReduceOp.Add, wsum, om, data.face_part, topo.face_closed)
+        inside = dr.gather(mi.Float, wsum, data.face_part) > 2.0 * math.pi
+        sigma_closed -= mi.Int32(inside)
+    sigma = dr.select(topo.face_closed, sigma_closed, mi.Int32(sigma_open))
+    if exclude_parts:
+        excl = np.zeros(len(data.parts), bool)
+        excl[list(exclude_parts)] = True
+        sigma = dr.select(dr.gather(mi.Bool, mi.Bool(excl), data.face_part), 0, sigma)
+    # degenerate faces occlude nothing
+    sigma = dr.select(dr.squared_norm(n) > 0, sigma, 0)
+    return mi.Int32(sigma)
+
+
+@dataclass
+class Volume:
+    """Shadow-volume triangles of one light in world space, homogeneous.
+
+    ``p0, p1, p2``: mi.Point3f corners (a point, or a direction where ``w`` is 0);
+    ``w0, w1, w2``: Float 1 (finite) or 0 (at infinity); ``kind``: UInt32
+    SIDE / FRONT_CAP / BACK_CAP; ``face``: UInt32 the scene face of a cap
+    (the edge's index for side quads); ``plane``: three finite world points
+    spanning the triangle's plane (for depth), unused for back caps.
+    """
+    p0: mi.Point3f
+    p1: mi.Point3f
+    p2: mi.Point3f
+    w0: mi.Float
+    w1: mi.Float
+    w2: mi.Float
+    kind: mi.UInt32
+    face: mi.UInt32
+    plane: tuple
+
+    def __len__(self):
+        return dr.width(self.kind)
+
+
+def _repeat_by(counts: mi.UInt32):
+    """Indices i repeated counts[i] times (counts small)."""
+    n = dr.width(counts)
+    if n == 0:
+        return dr.zeros(mi.UInt32, 0)
+    off = dr.prefix_reduce(dr.ReduceOp.Add, counts)
+    dr.eval(off)
+    total = int((dr.gather(mi.UInt32, off, n - 1) + dr.gather(mi.UInt32, counts, n - 1))[0])
+    if total == 0:
+        return dr.zeros(mi.UInt32, 0)
+    owner = dr.zeros(mi.UInt32, total)
+    dr.scatter(owner, dr.arange(mi.UInt32, n), off, counts > 0)
+    return dr.prefix_reduce(dr.ReduceOp.Max, owner, exclusive=False)
+
+
+def build(data, light: HardLight, *, caps: bool = True, exclude_parts=()) -> Volume:
+    """The shadow volume of every occluder of ``data`` for ``light``: side quads
+    (two triangles each) and, with ``caps``, front and back caps."""
+    topo = topology(data)
+    P = data.positions
+    Lp = _light_opaque(light)
+    point = light.kind == "point"
+    sigma = cap_coefficients(data, light, exclude_parts=exclude_parts)
+    # silhouette: edge coefficients
+    c = dr.zeros(mi.Int32, topo.edge_count)
+    contrib = topo.he_sign * dr.gather(mi.Int32, sigma, topo.he_face)
+    dr.scatter_reduce(dr.ReduceOp.Add, c, contrib, topo.he_edge, contrib != 0)
+    dr.eval(c)
+    e = _repeat_by(mi.UInt32(dr.abs(c)))
+    ce = dr.gather(mi.Int32, c, e)
+    ea = dr.gather(mi.Point3f, P, dr.gather(mi.UInt32, topo.edge_a, e))
+    eb = dr.gather(mi.Point3f, P, dr.gather(mi.UInt32, topo.edge_b, e))
+    pos = ce > 0
+    a = dr.select(pos, ea, eb)
+    b = dr.select(pos, eb, ea)
+    if point:
+        a_inf, b_inf = mi.Point3f(a - Lp), mi.Point3f(b - Lp)
+        third = mi.Point3f(Lp) + dr.zeros(mi.Point3f, dr.width(e))
+    else:
+        a_inf = b_inf = mi.Point3f(-mi.Vector3f(Lp)) + dr.zeros(mi.Point3f, dr.width(e))
+        third = mi.Point3f(a + mi.Vector3f(Lp) * dr.maximum(dr.norm(b - a), 1e-3))
+    one = dr.full(mi.Float, 1.0, dr.width(e))
+    zero = dr.zeros(mi.Float, dr.width(e))
+    parts = []
+    # (b, a, a_inf) and (b, a_inf, b_inf): outward for a -> b along the caps
+    parts.append(dict(p0=b, p1=a, p2=a_inf, w0=one, w1=one, w2=zero, kind=SIDE, face=e,
+                      plane=(b, a, third)))
+    if point:
+        parts.append(dict(p0=b, p1=a_inf, p2=b_inf, w0=one, w1=zero, w2=zero, kind=SIDE, face=e,
+                          plane=(b, a, third)))
+    if caps:
+        f = dr.compress(sigma != 0)
+        sg = dr.gather(mi.Int32, sigma, f)
+        v = [dr.gather(mi.Point3f, P, dr.gather(mi.UInt32, data.faces[k], f)) for k in range(3)]
+        fwd = sg > 0
+        q1 = dr.select(fwd, v[1], v[2])
+        q2 = dr.select(fwd, v[2], v[1])
+        nf = dr.width(f)
+        onef, zerof = dr.full(mi.Float, 1.0, nf), dr.zeros(mi.Float, nf)
+        # the face's own plane, corners in the depth pass's order: identical depths
+        parts.append(dict(p0=v[0], p1=q1, p2=q2, w0=onef, w1=onef, w2=onef, kind=FRONT_CAP, face=f,
+                          plane=(v[0], v[1], v[2])))
+        if point:
+            inf = [mi.Point3f(x - Lp) for x in (v[0], q2, q1)]
+            parts.append(dict(p0=inf[0], p1=inf[1], p2=inf[2], w0=zerof, w1=zerof, w2=zerof,
+                              kind=BACK_CAP, face=f, plane=(v[0], v[1], v[2])))
+    cat = lambda k, tp: tp(*[dr.concat([p[k][i] for p in parts]) for i in range(3)]) if tp is mi.Point3f \
+        else dr.concat([p[k] for p in parts])
+    kinds = dr.concat([dr.full(mi.UInt32, p["kind"], dr.width(p["w0"])) for p in parts])
+    plane = tuple(mi.Point3f(*[dr.concat([p["plane"][j][i] for p in parts]) for i in range(3)])
+                  for j in range(3))
+    vol = Volume(p0=cat("p0", mi.Point3f), p1=cat("p1", mi.Point3f), p2=cat("p2", mi.Point3f),
+                 w0=cat("w0", mi.Float), w1=cat("w1", mi.Float), w2=cat("w2", mi.Float),
+                 kind=kinds, face=dr.concat([mi.UInt32(p["face"]) for p in parts]), plane=plane)
+    dr.eval(vol.p0, vol.p1, vol.p2, vol.w0, vol.w1, vol.w2, vol.kind, vol.face, *vol.plane)
+    return vol
+
+
+# -- homogeneous clipping and rasterization -------------------------------------------
+
+def _to_camera_h(camera, p, w, c):
+    """World (p, w) -> camera-space (x, y, z, w): points translate, directions don't."""
+    R, o = c["R"], c["o"]
+    d = [p[i] - o[i] * w for i in range(3)]
+    cam = [R[0][j] * d[0] + R[1][j] * d[1] + R[2][j] * d[2] for j in range(3)]
+    return cam[0], cam[1], cam[2], w
+
+
+def _clip_planes(camera, target, c):
+    """Near plane and guard band as (a, b, c, d) on homogeneous camera (x, y, z, w),
+    a little inside the rasterizer's own (raster.clip.planes), so that every
+    clipped triangle passes its clipper untouched; no far plane: volumes reach
+    infinity."""
+    W, H = float(target.grid_w), float(target.grid_h)
+    G = float(_clip.GUARD - 64)
+    near = camera.near * (1.0 + 1e-4) + 1e-7
+    # X = W (ax x/z + cx) >= -G  <=>  W ax x + (W cx + G) z >= 0
+    return [
+        (0.0, 0.0, 1.0, -near),
+        (W * c["ax"], 0.0, W * c["cx"] + G, 0.0),
+        (-W * c["ax"], 0.0, (W + G) - W * c["cx"], 0.0),
+        (0.0, H * c["ay"], H * c["cy"] + G, 0.0),
+        (0.0, -H * c["ay"], (H + G) - H * c["cy"], 0.0),
+    ]
+
+
+def _hdist(pl, v):
+    a, b, cz, d = pl
+    out = v[2] * cz
+    if not (isinstance(d, float) and d == 0.0):
+        out = out + v[3] * d
+    if not (isinstance(a, float) and a == 0.0):
+        out = out + v[0] * a
+    if not (isinstance(b, float) and b == 0.0):
+        out = out + v[1] * b
+    return out
+
+
+def _hsel(k, a, b, cc):
+    return [dr.select(k == 0, a[i], dr.select(k == 1, b[i], cc[i])) for i in range(4)]
+
+
+def _hisect(u, du, w, dw):
+    # from the inside vertex u towards the outside vertex w: shared edges agree exactly
+    t = du / (du - dw)
+    return [dr.fma(w[i] - u[i], t, u[i]) for i in range(4)]
+
+
+def _hclip_plane(v0, v1, v2, tri, pl):
+    d0, d1, d2 = _hdist(pl, v0), _hdist(pl, v1), _hdist(pl, v2)
+    i0, i1, i2 = d0 >= 0, d1 >= 0, d2 >= 0
+    n_in = mi.UInt32(i0) + mi.UInt32(i1) + mi.UInt32(i2)
+    one = n_in == 1
+    piv = mi.UInt32(dr.select(one, dr.select(i0, 0, dr.select(i1, 1, 2)),
+                              dr.select(~i0, 0, dr.select(~i1, 1, 2))))
+    k1 = dr.select(piv == 2, 0, piv + 1)
+    k2 = dr.select(piv == 0, 2, piv - 1)
+    p, q, r = _hsel(piv, v0, v1, v2), _hsel(k1, v0, v1, v2), _hsel(k2, v0, v1, v2)
+    dp = dr.select(piv == 0, d0, dr.select(piv == 1, d1, d2))
+    dq = dr.select(k1 == 0, d0, dr.select(k1 == 1, d1, d2))
+    dq_ = dq
+    dr_ = dr.select(k2 == 0, d0, dr.select(k2 == 1, d1, d2))
+    xq1, xr1 = _hisect(p, dp, q, dq_), _hisect(p, dp, r, dr_)       # p inside
+    xq2, xr2 = _hisect(q, dq_, p, dp), _hisect(r, dr_, p, dp)       # p outside
+    xq = [dr.select(one, xq1[i], xq2[i]) for i in range(4)]
+    xr = [dr.select(one, xr1[i], xr2[i]) for i in range(4)]
+    all_in = n_in == 3
+    count = mi.UInt32(dr.select(all_in, 1, dr.select(n_in == 2, 2, dr.select(one, 1, 0))))
+    a0 = [dr.select(all_in, v0[i], dr.select(one, p[i], xq[i])) for i in range(4)]
+    a1 = [dr.select(all_in, v1[i], dr.select(one, xq[i], q[i])) for i in range(4)]
+    a2 = [dr.select(all_in, v2[i], dr.select(one, xr[i], r[i])) for i in range(4)]
+    off = dr.prefix_reduce(dr.ReduceOp.Add, count)
+    dr.eval(off, count)
+    n = dr.width(count)
+    total = int((dr.gather(mi.UInt32, off, n - 1) + dr.gather(mi.UInt32, count, n - 1))[0]) if n else 0
+    outs = [[dr.zeros(mi.Float, total) for _ in range(4)] for _ in range(3)]
+    otri = dr.zeros(mi.UInt32, total)
+    m1 = count > 0
+    for o, val in zip(outs, (a0, a1, a2)):
+        for i in range(4):
+            dr.scatter(o[i], val[i], off, m1)
+    dr.scatter(otri, tri, off, m1)
+    m2 = count == 2
+    # second triangle of a quad: (xq, r, xr)
+    for o, val in zip(outs, (xq, r, xr)):
+        for i in range(4):
+            dr.scatter(o[i], val[i], off + 1, m2)
+    dr.scatter(otri, tri, off + 1, m2)
+    return outs[0], outs[1], outs[2], otri
+
+
+def _proxy(v, zq):
+    """A finite camera-space point on the eye ray of homogeneous v (z > 0)."""
+    s = zq / v[2]
+    return mi.Point3f(v[0] * s, v[1] * s, dr.full(mi.Float, zq, dr.width(s)))
+
+
+def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None):
+    """Fragments of the volume triangles (ids index ``vol``; depth from their
+    true planes, +inf for back caps).  ``face_offsets``: UInt32 per scene face,
+    the depth offsets (ULPs) of the depth pass, applied to the front caps so
+    that they stay bit-identical to their faces."""
+    c = c or camera.opaque()
+    n = len(vol)
+    if n == 0:
+        return rasterize._empty()
+    ids = dr.arange(mi.UInt32, n)
+    h = [_to_camera_h(camera, p, w, c) for p, w in ((vol.p0, vol.w0), (vol.p1, vol.w1), (vol.p2, vol.w2))]
+    h = [list(x) for x in h]
+    # depth planes from the true (finite) planes; back caps at infinity
+    pc = [camera.to_camera(q, c) for q in vol.plane]
+    pa, pb, pe = rasterize.depth_planes(pc[0], pc[1], pc[2], camera, target, c)
+    at_inf = vol.kind == BACK_CAP
+    pa, pb, pe = dr.select(at_inf, 0.0, pa), dr.select(at_inf, 0.0, pb), dr.select(at_inf, 0.0, pe)
+    dr.eval(pa, pb, pe)
+    # homogeneous clip: only triangles straddling a plane go through the clipper
+    pls = _clip_planes(camera, target, c)
+    inside_all = mi.Bool(True)
+    outside_any = mi.Bool(False)
+    for pl in pls:
+        d = [_hdist(pl, v) for v in h]
+        inside_all &= (d[0] >= 0) & (d[1] >= 0) & (d[2] >= 0)
+        outside_any |= (d[0] < 0) & (d[1] < 0) & (d[2] < 0)
+    finite = mi.Bool(True)
+    for v in h:
+        for x in v:
+            finite &= dr.isfinite(x)
+    inside_all &= finite
+    straddle = ~inside_all & ~outside_any & finite
+    dr.eval(inside_all, straddle)
+    keep = dr.compress(inside_all)
+    cut = dr.compress(straddle)
+    zq = max(2.0 * camera.near, 1.0)
+    g = lambda v, idx: [dr.gather(mi.Float, x, idx) for x in v]
+    q, tris = [], []
+    if dr.width(keep):
+        kv = [g(v, keep) for v in h]
+        # finite vertices keep the depth pass's exact camera coordinates
+        q.append([dr.select(v[3] > 0, mi.Point3f(v[0], v[1], v[2]), _proxy(v, zq)) for v in kv])
+        tris.append(dr.gather(mi.UInt32, ids, keep))
+    if dr.width(cut):
+        cv = [g(v, cut) for v in h]
+        ct = dr.gather(mi.UInt32, ids, cut)
+        for pl in pls:
+            if dr.width(ct) == 0:
+                break
+            a0, a1, a2, ct = _hclip_plane(cv[0], cv[1], cv[2], ct, pl)
+            cv = [a0, a1, a2]
+        if dr.width(ct):
+            q.append([_proxy(v, zq) for v in cv])
+            tris.append(ct)
+    if not tris:
+        return rasterize._empty()
+    if len(q) > 1:
+        Q = [mi.Point3f(*[dr.concat([q[0][k][i], q[1][k][i]]) for i in range(3)]) for k in range(3)]
+        tri = dr.concat(tris)
+    else:
+        Q, tri = q[0], tris[0]
+    cam_id = _identity_camera(camera)
+    # planes go by position in the input; fragments report the volume triangle ids
+    planes = tuple(dr.gather(mi.Float, x, tri) for x in (pa, pb, pe))
+    offsets = None
+    if face_offsets is not None:
+        cap = dr.gather(mi.UInt32, vol.kind, tri) == FRONT_CAP
+        offsets = dr.select(cap, dr.gather(mi.UInt32, face_offsets, dr.gather(mi.UInt32, vol.face, tri), cap), 0)
+    return rasterize.fragments(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
+                               depth_offset=offsets, c=cam_id.opaque())
+
+
+def _identity_camera(camera):
+    # camera space in, no far plane: volumes reach infinity (GL's infinite projection)
+    return replace(camera, to_world=np.eye(4), far=1e30)
+
+
+# -- the stencil passes ---------------------------------------------------------------
+
+def states(method: str, bits: int = 8):
+    """The lecture's stencil configuration(s) of ``method`` as
+    :class:`raster.stencil.State` (two-sided: one draw)."""
+    common = dict(stencil_test=True, depth_test=True, depth_func="less", depth_write=False,
+                  color_write=False, bits=bits)
+    if method == "zpass":
+        return _stencil.State(front=_stencil.Face(dppass="incr_wrap"),
+                              back=_stencil.Face(dppass="decr_wrap"), **common)
+    if method == "zfail":
+        return _stencil.State(front=_stencil.Face(dpfail="decr_wrap"),
+                              back=_stencil.Face(dpfail="incr_wrap"), **common)
+    if method == "xor":
+        return _stencil.State.both(_stencil.Face(dppass="invert", write_mask=1), **common)
+    raise ReliefError(f"raster.shadow_volume: method: expected one of {', '.join(METHODS)}, got {method!r}")
+
+
+@dataclass
+class Mask:
+    """Result of :func:`mask`: ``stencil`` UInt32 per sample, ``shadowed`` Bool
+    per sample (stencil != 0), ``fragments`` the volume's fragment count."""
+    stencil: mi.UInt32
+    shadowed: mi.Bool
+    fragments: int
+
+
+def mask(data, target, zbuf, light: HardLight, method: str = "zfail", *, c=None, exclude_parts=(),
+         bits: int = 8, stencil=None, face_offsets=None) -> Mask:
+    """Step 2 of the lecture's three-pass frame for one light: the stencil mask
+    over the depth buffer ``zbuf`` (UInt64, from the depth pass on ``target``).
+    ``exclude_parts``: parts that cast no shadow (an area light's own shape);
+    ``face_offsets``: see :func:`rasterize_volume`."""
+    state = states(method, bits)
+    c = c or data.camera.opaque()
+    vol = build(data, light, caps=(method == "zfail"), exclude_parts=exclude_parts)
+    frags = rasterize_volume(vol, data.camera, target, c, face_offsets)
+    s0 = _stencil.clear(target.size) if stencil is None else stencil
+    res = _stencil.draw(frags, state, zbuf, s0)
+    return Mask(res.stencil, res.stencil != 0, len(frags))

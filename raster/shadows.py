@@ -1,0 +1,231 @@
+"""The shadow passes of a frame: S_i of the lecture's illumination model,
+per light (and per light sample), for :func:`raster.render.render`.
+
+    I = Ia Ka Od + sum_i S_i fatt_i Ip_i [kd Od (N.L) + Ks Os (N.H)^n]
+
+``shadows`` selects the technique:
+
+================= ==============================================================
+``none``          S_i = 1
+``map``           two-pass z-buffer shadows (:mod:`raster.shadow_map`)
+``volume-zpass``  stencil shadow volumes, depth pass (:mod:`raster.shadow_volume`)
+``volume-zfail``  depth fail (Carmack's reverse, capped volumes)
+``volume-xor``    exclusive or (parity)
+================= ==============================================================
+
+Lights: point, spot and directional lights give hard shadows (a spot's map is
+a perspective view of its cone, a point light's a cube map, a directional
+light's an orthographic view of the scene bounds).  Area and environment
+emitters get soft shadows by accumulation (:mod:`raster.soft_shadow`): the
+shading pass draws the same ``light_samples`` points (directions) of the
+emitter for every pixel, and each of them casts a hard shadow.  The emitter's
+own shape never shadows its light.
+
+The shading pass asks for S through ``visibility(light, k, si, ds)``; the
+light point of sample ``k`` is read from ``ds`` (it is the same in every lane,
+which is checked).  Shadow volumes answer for the samples of the opaque depth
+buffer (transparent layers shaded by other passes count as lit); shadow maps
+answer for any point.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from mitsuba_plugins import ReliefError
+
+from . import shadow_map as _map
+from . import shadow_volume as _volume
+
+SHADOWS = ("none", "map", "volume-zpass", "volume-zfail", "volume-xor")
+
+
+def check(shadows):
+    if shadows not in SHADOWS:
+        raise ReliefError(f"raster: shadows: expected one of {', '.join(SHADOWS)}, got {shadows!r}")
+
+
+def emitter_parts(data, emitter):
+    """Parts whose shape carries ``emitter`` (an area light's own geometry)."""
+    return tuple(i for i, p in enumerate(data.parts) if p.shape.emitter() is emitter)
+
+
+def _spot(emitter):
+    """(frame columns x, y, axis; cutoff radians) of a Mitsuba spot light, or None."""
+    if emitter.class_name() != "SpotLight":
+        return None
+    params = mi.traverse(emitter)
+    M = np.array(params["to_world"].matrix, dtype=np.float64).reshape(4, 4)[:3, :3]
+    frame = M / np.linalg.norm(M, axis=0, keepdims=True)
+    cutoff = math.radians(float(np.array(params["cutoff_angle"]).ravel()[0]))
+    return frame, cutoff
+
+
+class ShadowPass:
+    """S_i for one frame: call :meth:`visibility` from the shading pass, read
+    :meth:`lit` (H, W, L) and :attr:`stencil` afterwards.
+
+    ``data``: SceneData; ``target``: the sample grid; ``zbuf``: the depth pass;
+    ``gb``: its G-buffer; ``shadows``: see :data:`SHADOWS`; ``settings``:
+    :class:`raster.shadow_map.Settings` (maps); ``stencil_bits``: stencil
+    width of the volume passes; ``face_offsets``: UInt32 per triangle, the
+    depth offsets the depth pass used (decal priorities), or None."""
+
+    def __init__(self, data, target, zbuf, gb, shadows="map", settings=None, *, c=None,
+                 stencil_bits: int = 8, face_offsets=None):
+        check(shadows)
+        self.data, self.target, self.zbuf, self.gb = data, target, zbuf, gb
+        self.shadows = shadows
+        self.settings = settings or _map.Settings()
+        self.settings.check()
+        self.c = c or data.camera.opaque()
+        self.bits = stencil_bits
+        self.face_offsets = face_offsets
+        self.stencil = None
+        self._lit = {}
+        self._first = None
+        self._excl = {id(l.emitter): emitter_parts(data, l.emitter) for l in data.lights}
+        self.passes = 0
+
+    @property
+    def sample_index(self):
+        """For the shading pass: one sample index for all pixels, so that sample k
+        of an area light is the same point everywhere (None: shading's own)."""
+        if self.shadows == "none" or not any(l.samples > 1 for l in self.data.lights):
+            return None
+        return dr.zeros(mi.UInt32, self.target.size)
+
+    def combined(self, user=None):
+        """The visibility callback for the shading pass, times ``user``'s S if given."""
+        if self.shadows == "none":
+            return user
+        if user is None:
+            return self.visibility
+        return lambda light, k, si, ds: user(light, k, si, ds) * self.visibility(light, k, si, ds)
+
+    # -- the light sample as a hard light --------------------------------------------
+    def _first_valid(self):
+        if self._first is None:
+            v = np.flatnonzero(np.array(self.gb.valid))
+            self._first = int(v[0]) if len(v) else -1
+        return self._first
+
+    def hard_light(self, light, ds, active):
+        """(kind, position or direction towards the light) of this light sample,
+        read from ``ds`` and checked to be the same in every lane."""
+        i = self._first_valid()
+        if i < 0:
+            return None
+        directional = light.kind in ("directional", "infinite")
+        src = ds.d if directional else ds.p
+        v = np.array([float(dr.gather(mi.Float, src[j], mi.UInt32(i))[0]) for j in range(3)])
+        if light.kind in ("area", "infinite"):
+            dev = dr.max(dr.select(active, dr.norm(src - mi.Vector3f(*[float(x) for x in v])), 0.0))
+            scale = 1.0 if directional else max(1.0, float(np.abs(v).max()))
+            if float(dev[0]) > 1e-4 * scale:
+                raise ReliefError(
+                    f"raster: shadows: emitter {light.emitter.id()!r} ({light.emitter.class_name()} on "
+                    f"{_shape_name(self.data, light.emitter)}): its samples depend on the shading point "
+                    "(e.g. a sphere's cone sampling), so a sample has no single light point to cast a hard "
+                    "shadow from; use a mesh, rectangle or disk emitter")
+        if directional:
+            return "directional", v / max(np.linalg.norm(v), 1e-30)
+        return "point", v
+
+    # -- S for one light sample ------------------------------------------------------
+    def visibility(self, light, k, si, ds):
+        if self.shadows == "none":
+            return mi.Float(1.0)
+        opaque = _same(si.p, self.gb.p)
+        active = self.gb.valid & (ds.pdf > 0) if opaque else (ds.pdf > 0)
+        hl = self.hard_light(light, ds, active if opaque else self.gb.valid)
+        if hl is None:
+            return mi.Float(1.0)
+        kind, v = hl
+        excl = self._excl.get(id(light.emitter), ())
+        if self.shadows == "map":
+            S = self._map(light, kind, v, si, excl, opaque)
+        elif not opaque:
+            S = dr.full(mi.Float, 1.0, dr.width(si.p))
+        else:
+            method = self.shadows.split("-")[1]
+            hard = _volume.HardLight.point(v) if kind == "point" else _volume.HardLight.directional(v)
+            m = _volume.mask(self.data, self.target, self.zbuf, hard, method, c=self.c, exclude_parts=excl,
+                             bits=self.bits, face_offsets=self.face_offsets)
+            self.stencil = m.stencil
+            S = dr.select(m.shadowed, 0.0, 1.0)
+        S = dr.detach(S)
+        dr.eval(S)
+        self.passes += 1
+        if opaque:
+            key = light.index
+            acc = self._lit.get(key)
+            w = 1.0 / light.samples
+            self._lit[key] = S * w if acc is None else acc + S * w
+            dr.eval(self._lit[key])
+        return S
+
+    def _map(self, light, kind, v, si, excl, opaque):
+        if kind == "directional":
+            ml = _map.Light("directional", direction=v)
+        else:
+            spot = _spot(light.emitter) if light.kind == "point" else None
+            if spot is not None:
+                ml = _map.Light("spot", position=v, frame=spot[0], cutoff=spot[1])
+            else:
+                ml = _map.Light("point", position=v)
+        pts_active = self.gb.valid if opaque else None
+        smap = _map.build(self.data, ml, self.settings, exclude_parts=excl, points=si.p, active=pts_active)
+        return _map.lookup(smap, si.p, si.n, self.settings)
+
+    # -- outputs ------------------------------------------------------------------------
+    def lit(self):
+        """(H, W, L) mi.TensorXf: per light the fraction of its samples reaching
+        the visible point, box-filtered over the pixel's samples (1 on background)."""
+        t = self.target
+        H, W, L = t.height, t.width, len(self.data.lights)
+        cols = []
+        for light in self.data.lights:
+            s = self._lit.get(light.index)
+            if s is None:
+                s = dr.full(mi.Float, 1.0, t.size)
+            s = dr.select(self.gb.valid, s, 1.0)
+            if t.spp > 1:
+                s = dr.block_sum(s, t.spp) * (1.0 / t.spp)
+            cols.append(s)
+        if L == 0:
+            return mi.TensorXf(dr.zeros(mi.Float, 0), shape=(H, W, 0))
+        # interleave to (H, W, L)
+        n = H * W
+        out = dr.zeros(mi.Float, n * L)
+        for j, col in enumerate(cols):
+            dr.scatter(out, col, dr.arange(mi.UInt32, n) * L + j)
+        return mi.TensorXf(out, shape=(H, W, L))
+
+    def stencil_image(self):
+        """(H, W) mi.TensorXu: the stencil of the last volume pass at each pixel's
+        representative sample (zeros when no volume pass ran)."""
+        t = self.target
+        n = t.n
+        rep = dr.arange(mi.UInt32, t.width * t.height) * t.spp + (n // 2) * n + n // 2
+        s = self.stencil if self.stencil is not None else dr.zeros(mi.UInt32, t.size)
+        return mi.TensorXu(dr.gather(mi.UInt32, s, rep), shape=(t.height, t.width))
+
+
+def _same(a, b):
+    """The same Dr.Jit variables (the shading pass hands the G-buffer's own arrays on)."""
+    try:
+        return all(a[i].index == b[i].index for i in range(3)) and dr.width(a[0]) == dr.width(b[0])
+    except AttributeError:
+        return False
+
+
+def _shape_name(data, emitter):
+    for p in data.parts:
+        if p.shape.emitter() is emitter:
+            return f"shape {p.shape.id()!r} ({p.shape.class_name()})"
+    return "its shape"

@@ -1,0 +1,102 @@
+"""Mitsuba references for the shadow tests: per pixel centre, whether the
+visible point sees each light (``scene.ray_test`` along the shadow ray) and
+whether its visible side faces the light; scene builders."""
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from _rayref import T, diffuse, interior, ray_cast, scene, sensor
+
+
+def _f(v):
+    return [float(x) for x in v]
+
+
+def occlusion(sc, lights, sensor_index=0):
+    """For lights [('point', position) | ('directional', towards the light) |
+    ('spot', position, target, cutoff degrees)]: list of dicts with (H, W) bool
+    arrays ``occluded`` and ``facing`` (the visible side of the surface faces
+    the light, inside a spot's cone)."""
+    s = sc.sensors()[sensor_index]
+    W, H = s.film().crop_size()
+    y, x = np.mgrid[0:H, 0:W]
+    pos = mi.Point2f(((x + 0.5) / W).ravel().astype(np.float32), ((y + 0.5) / H).ravel().astype(np.float32))
+    ray, _ = s.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    si = sc.ray_intersect(ray)
+    hit = si.is_valid()
+    side = dr.sign(dr.dot(si.n, -ray.d))
+    out = []
+    for kind, v, *cone in lights:
+        if kind in ("point", "spot"):
+            L = mi.Point3f(*_f(v))
+            sray = si.spawn_ray_to(L)
+            to_light = L - si.p
+        else:
+            to_light = mi.Vector3f(*_f(v))
+            sray = si.spawn_ray(to_light)
+        occ = sc.ray_test(sray, hit)
+        facing = hit & (dr.dot(si.n, to_light) * side > 0)
+        if kind == "spot":
+            axis = dr.normalize(mi.Vector3f(*_f(np.subtract(cone[0], v))))
+            facing &= dr.dot(dr.normalize(si.p - L), axis) > np.cos(np.radians(cone[1]))
+        out.append({"occluded": np.array(occ).reshape(H, W), "facing": np.array(facing).reshape(H, W)})
+    return out
+
+
+def comparable(frame, sc):
+    """Pixels where our frame and Mitsuba see the same shape, away from silhouettes."""
+    ref = ray_cast(sc)
+    ours = np.asarray(frame.shape_index)
+    return (ours == ref["shape_index"]) & interior(ours) & interior(ref["shape_index"])
+
+
+def disagreement(frame, sc, lights, which=None):
+    """Per light: (fraction of comparable light-facing pixels where frame.lit < 0.5
+    differs from the ray test, number of such pixels, number of shadowed ones)."""
+    refs = occlusion(sc, lights)
+    ok = comparable(frame, sc)
+    lit = np.asarray(frame.lit)
+    res = []
+    for j, r in enumerate(refs):
+        if which is not None and j not in which:
+            continue
+        m = ok & r["facing"]
+        bad = m & ((lit[..., j] < 0.5) != r["occluded"])
+        res.append((bad.sum() / max(m.sum(), 1), int(m.sum()), int((m & r["occluded"]).sum())))
+    return res
+
+
+GROUND = {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(4), "bsdf": diffuse((0.6, 0.6, 0.6))}
+
+
+def boxes(res=(256, 192), origin=(0.5, 6.0, 5.0), target=(0, 0.3, 0), lights=None, **shapes):
+    """Two boxes on a ground plane, lights as Mitsuba dicts."""
+    d = {
+        "ground": GROUND,
+        "box": {"type": "cube", "to_world": T().translate([0, 0.6, 0]).rotate([0, 1, 0], 25).scale(0.5),
+                "bsdf": diffuse((0.8, 0.4, 0.2))},
+        "box2": {"type": "cube", "to_world": T().translate([1.5, 0.4, -1]).rotate([1, 1, 0], 35).scale(0.3),
+                 "bsdf": diffuse((0.3, 0.5, 0.8))},
+    }
+    d.update(shapes)
+    d.update(lights or {})
+    return scene({k: v for k, v in d.items() if v is not None}, sensor(origin=origin, target=target, res=res, spp=1))
+
+
+def point(p, i=10.0):
+    return {"type": "point", "position": _f(p), "intensity": {"type": "rgb", "value": [i, i, i]}}
+
+
+def sun(towards, e=1.0):
+    return {"type": "directional", "direction": [-x for x in _f(towards)],
+            "irradiance": {"type": "rgb", "value": [e, e, e]}}
+
+
+def spot(origin, target, cutoff=40.0, i=10.0):
+    return {"type": "spot", "to_world": T().look_at(origin=_f(origin), target=_f(target), up=[0, 1, 0]),
+            "cutoff_angle": cutoff, "intensity": {"type": "rgb", "value": [i, i, i]}}
+
+
+def unit(v):
+    v = np.asarray(v, np.float64)
+    return tuple(float(x) for x in v / np.linalg.norm(v))
