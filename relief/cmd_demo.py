@@ -1,4 +1,6 @@
-"""``relief demo``: render the default scene into out/ (EXR + PNG)."""
+"""``relief demo``: the default scene, path-traced by Mitsuba with relief's
+plugins and rasterized by relief's Dr.Jit rasterizer, into out/ (EXR + PNG
+per panel, one side-by-side PNG, and the scene as XML)."""
 from __future__ import annotations
 
 import os
@@ -6,24 +8,64 @@ import time
 
 
 def add_parser(sub):
-    p = sub.add_parser("demo", help="render the default scene into out/")
+    p = sub.add_parser("demo", help="render the default scene into out/ (path tracer and rasterizer side by side)")
     p.add_argument("-o", "--outdir", default="out")
     p.add_argument("--variant", default=None)
-    p.add_argument("--spp", type=int, default=None)
+    p.add_argument("--spp", type=int, default=None, help="path-tracing samples per pixel (default: the scene's)")
     p.set_defaults(func=run)
+
+
+def _panels(scene, path_spp):
+    """(file stem, label, render function) of each panel, in order."""
+    import numpy as np
+    import raster
+    from relief.cmd_render import render_with_progress
+    return [
+        ("demo_path", "Mitsuba path tracer + relief plugins",
+         lambda: render_with_progress(scene, path_spp, desc="path tracing")),
+        ("demo_raster", "relief raster (Dr.Jit), BSDF shading",
+         lambda: np.asarray(raster.render(scene, spp=4, shading="bsdf").color)),
+    ]
+
+
+def side_by_side(images, labels, path, columns=2):
+    """One PNG of the tone-mapped panels in a grid, each with its label."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+    from relief.imageio import atomic_path, to_png8
+    tiles = [Image.fromarray(to_png8(img)) for img in images]
+    w, h = tiles[0].size
+    rows = (len(tiles) + columns - 1) // columns
+    sheet = Image.new("RGB", (w * min(columns, len(tiles)), (h + 16) * rows), (20, 20, 20))
+    draw = ImageDraw.Draw(sheet)
+    for k, (tile, label) in enumerate(zip(tiles, labels)):
+        x, y = (k % columns) * w, (k // columns) * (h + 16)
+        sheet.paste(tile, (x, y + 16))
+        draw.text((x + 4, y + 2), label, fill=(230, 230, 230))
+    with atomic_path(path) as tmp:
+        sheet.save(tmp, format="PNG")
 
 
 def run(args):
     import mitsuba as mi
     import mitsuba_plugins
     import scenes
-    from relief.cmd_render import render_with_progress
     from relief.imageio import write_image
+    from scenes.export import export_xml
     mitsuba_plugins.register(args.variant)
     t0 = time.time()
-    params = {} if args.spp is None else {"spp": args.spp}
-    scene = mi.load_dict(scenes.build("default", **params))
-    img = render_with_progress(scene, desc="path tracing")
-    for path in write_image(os.path.join(args.outdir, "demo_path.exr"), img):
-        print(path)
+    scene_dict = scenes.build("default")
+    scene = mi.load_dict(scene_dict)
+    images, labels = [], []
+    for stem, label, render in _panels(scene, args.spp):
+        t = time.time()
+        img = render()
+        for p in write_image(os.path.join(args.outdir, stem + ".exr"), img):
+            print(p)
+        print(f"  {label}: {time.time() - t:.1f} s")
+        images.append(img)
+        labels.append(label)
+    side_by_side(images, labels, os.path.join(args.outdir, "demo.png"))
+    print(os.path.join(args.outdir, "demo.png"))
+    print(export_xml(scene_dict, os.path.join(args.outdir, "default.xml"))[-1])
     print(f"demo: {time.time() - t0:.1f} s")
