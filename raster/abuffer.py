@@ -1,7 +1,7 @@
 """Exact per-sample transparency: an A-buffer (Carpenter 1984) of all
 transparent fragments in front of the opaque surface, sorted per sample.
 
-Vectorized, no loop over fragments or layers:
+Vectorized, no loop over fragments:
 
 1. sort the fragments by (sample, depth key) with two stable radix sorts
    (``dr.argsort``: by the UInt64 depth-test key, then by sample);
@@ -10,9 +10,10 @@ Vectorized, no loop over fragments or layers:
 3. shade every kept fragment once (rank < ``layers``: the nearest layers);
 4. scatter (c, T) into a padded (sample, rank) grid of ``min(most layers,
    layers)`` slots per sample (empty slots c = 0, T = 1) and composite front
-   to back in closed form: the transmittance in front of slot k is the
-   exclusive product of the T before it (``dr.block_prefix_reduce(Mul)``),
-   I = sum_k c_k prod_{j<k} T_j + (prod_k T_k) I_opaque.
+   to back, I = sum_k c_k prod_{j<k} T_j + (prod_k T_k) I_opaque, one
+   vectorized step per slot (a loop over layers, not fragments; the closed
+   form by ``dr.block_prefix_reduce(Mul)`` has no reverse-mode derivative in
+   Dr.Jit 1.5).
 
 This is the reference the pass-based methods are checked against.
 """
@@ -52,16 +53,10 @@ def composite_exact(L: Layers, layers: int = 8) -> Result:
     T = dr.full(mi.Spectrum, 1.0, n * slots)
     dr.scatter(c, s.c, slot, keep)
     dr.scatter(T, s.T, slot, keep)
-    t_front = type(T)(*[dr.block_prefix_reduce(dr.ReduceOp.Mul, T[i], slots, exclusive=True)
-                        for i in range(len(T))])
-    acc = _block_sum(c * t_front, slots)
-    t_all = _block_prod(T, slots)
-    return Result(dr.fma(t_all, L.opaque, acc), 1, min(most, int(layers)))
-
-
-def _block_sum(v, k):
-    return type(v)(*[dr.block_reduce(dr.ReduceOp.Add, v[i], k) for i in range(len(v))])
-
-
-def _block_prod(v, k):
-    return type(v)(*[dr.block_reduce(dr.ReduceOp.Mul, v[i], k) for i in range(len(v))])
+    base = dr.arange(mi.UInt32, n) * slots
+    acc = dr.zeros(mi.Spectrum, n)
+    t_acc = dr.full(mi.Spectrum, 1.0, n)
+    for k in range(slots):
+        acc = dr.fma(t_acc, dr.gather(mi.Spectrum, c, base + k), acc)
+        t_acc = t_acc * dr.gather(mi.Spectrum, T, base + k)
+    return Result(dr.fma(t_acc, L.opaque, acc), 1, min(most, int(layers)))

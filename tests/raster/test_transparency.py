@@ -331,3 +331,22 @@ def test_cli_transparency_flag(tmp_path):
                      "--transparency", method, "--layers", "3"]) == 0
         rgb = np.array(OpenEXR.File(str(out)).channels()["RGB"].pixels)
         assert np.allclose(rgb, expect, atol=1e-6), method
+
+
+@pytest.mark.parametrize("method", ["exact", "multipass"])
+def test_gradients_of_kt_and_filter_colour_match_finite_differences(method):
+    sc = _stack("filtered")
+    params = mi.traverse(sc)
+
+    def mean(key, value):
+        params[key] = value
+        params.update()
+        return dr.mean(raster.render(sc, shading="albedo", transparency=method).color.array)
+    for key, v0 in (("A.bsdf.transmission.value", 0.75), ("C.bsdf.opacity.value", 0.25)):
+        x = mi.Float(v0)
+        dr.enable_grad(x)
+        dr.backward(mean(key, x))
+        h = 0.05                     # the image is linear in each coefficient
+        fd = (float(mean(key, mi.Float(v0 + h))[0]) - float(mean(key, mi.Float(v0 - h))[0])) / (2 * h)
+        mean(key, mi.Float(v0))
+        assert abs(float(dr.grad(x)[0]) - fd) < 1e-4 + 1e-3 * abs(fd), (key, dr.grad(x), fd)
