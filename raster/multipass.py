@@ -14,7 +14,9 @@ order is valid (intersecting or cyclically overlapping transparent polygons).
 
 Each pass composites the next layer back to front, so a frame takes (most
 transparent layers in front of the opaque surface at any sample) + 1 passes:
-the last finds no fragment.  Step 3's "farther than the current transparent
+the last finds no fragment (with ``layers`` below that depth complexity:
+``layers`` blending passes and one more that finds flags set, whose layers
+-- the nearest -- are left out).  Step 3's "farther than the current transparent
 depth" over a whole pass is a scatter-max of the depth-test keys (depth bits
 << 32 | triangle: ties between coplanar fragments go to the higher triangle
 id, and the other one is the next layer); colour and transparency are shaded

@@ -40,6 +40,11 @@ composited per sample: the nearest ones for ``peel``/``exact``, and the
 
 Rasterization happens once per frame: the passes iterate over the fragment
 stream (GL rasterizes again in every pass; the per-pass test is the same).
+Every method is differentiable (gradients reach kt, Ot, opacity, the nested
+BSDF's parameters).  Use ``raster.render(scene, transparency=method,
+layers=8)``, or :func:`layers_of` + :func:`composite` to run several methods
+on one opaque pass; dielectrics are handled by :mod:`raster.refraction` in
+the opaque pass.
 """
 from __future__ import annotations
 
