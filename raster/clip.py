@@ -130,5 +130,10 @@ def clip(v0, v1, v2, tri, camera, grid_w: int, grid_h: int, scale: float, c=None
         if dr.width(ct) == 0:
             break
         c0, c1, c2, ct = _clip_one_plane(c0, c1, c2, ct, pl)
+    # dr.concat refuses an empty operand: nothing kept whole, or nothing left of the cut ones
+    if dr.width(kt) == 0:
+        return c0, c1, c2, ct
+    if dr.width(ct) == 0:
+        return k0, k1, k2, kt
     cat = lambda a, b: type(a)(*[dr.concat([a[i], b[i]]) for i in range(3)])
     return cat(k0, c0), cat(k1, c1), cat(k2, c2), dr.concat([kt, ct])
