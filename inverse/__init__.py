@@ -5,3 +5,4 @@
 from .specular import register  # noqa: E402,F401
 from .result import FitResult  # noqa: E402,F401
 from .fit_ior import fit_ior  # noqa: E402,F401
+from .fit_bump import fit_bump  # noqa: E402,F401

@@ -21,6 +21,7 @@ IOR_METHODS = ("lm", "bfgs", "adam")     # inverse.fit_ior.METHODS (not imported
 # kind -> "module:function" adding its parser to the ``fit`` subparsers
 _KINDS = {
     "ior": "relief.cmd_fit:add_ior_parser",
+    "bump": "relief.cmd_fit_bump:add_bump_parser",
 }
 
 

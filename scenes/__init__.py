@@ -13,6 +13,7 @@ _BUILDERS = {
     "diffuse_detail": "scenes.mapping:diffuse_detail",
     "glossy_detail": "scenes.mapping:glossy_detail",
     "light_map": "scenes.mapping:light_map",
+    "bump_fit": "scenes.bump_fit:bump_fit",
     "glass": "scenes.glass:scene",
 }
 

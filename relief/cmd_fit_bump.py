@@ -1,0 +1,91 @@
+"""``relief fit bump``: fit a bump map (height, tilt or normal map texels) to
+one target image per sensor.
+
+    relief fit bump SCENE.xml --target v0.exr --target v1.exr --param KEY
+                    [--iterations N] [--lr 0.03] [--smoothness 0] [--levels 3]
+                    [--precondition L] [--sensors 0,1] [--backend mitsuba|raster]
+                    [--checkpoint-every N] [--resume] [-o out/fit_bump]
+
+Writes, into the output folder: ``texture.exr`` (the fitted texture data, rows
+as Mitsuba's bitmap stores them, so it loads back as the same texture),
+``loss.png`` (loss and texel RMS per iteration), ``results.json`` (settings
+and history) and ``view<k>.exr``/``.png`` (the last iteration's renders).
+"""
+from __future__ import annotations
+
+import json
+import os
+
+from mitsuba_plugins import ReliefError
+
+
+def add_bump_parser(kinds):
+    from .cmd_fit import add_common_args
+    p = kinds.add_parser("bump", help="fit a bump/normal map texture to one target image per sensor",
+                         description="Fit the texels of a height, tilt or normal map (Adam, coarse to fine, "
+                                     "Sobolev-preconditioned) so the renders of the sensors match the targets.")
+    add_common_args(p, "out/fit_bump")
+    p.add_argument("--iterations", type=int, default=None, metavar="N",
+                   help="Adam iterations (default 200; --max-steps is the same)")
+    p.add_argument("--lr", type=float, default=0.03, help="Adam's learning rate in texture units (default 0.03)")
+    p.add_argument("--smoothness", type=float, default=0.0,
+                   help="weight of the squared texel-difference penalty (default 0)")
+    p.add_argument("--levels", type=int, default=3, help="coarse-to-fine stages, halving each (default 3)")
+    p.add_argument("--precondition", type=float, default=None, metavar="LAMBDA",
+                   help="λ of the (I + λL)^-1 preconditioner at full resolution (default: map size / 4; 0: off)")
+    p.add_argument("--sensors", default=None, metavar="I,J,...",
+                   help="sensor indices the targets belong to, in order (default: all sensors)")
+    p.add_argument("--backend", choices=("mitsuba", "raster"), default="mitsuba",
+                   help="mitsuba (the scene's integrator, default) or raster (noise-free direct light)")
+    p.add_argument("--raster-spp", type=int, default=4, help="samples per pixel of the raster backend (a square)")
+    p.set_defaults(func=run_bump)
+
+
+def _sensors(text):
+    if text is None:
+        return None
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ReliefError(f"--sensors: expected comma-separated indices, got {text!r}") from None
+
+
+def run_bump(args):
+    import inverse
+    from .cmd_fit import checkpoint_path, load_fit_scene, plot_history, read_targets
+    from .imageio import atomic_path, write_exr, write_image
+    iterations = args.iterations if args.iterations is not None else (args.max_steps or 200)
+    sensors = _sensors(args.sensors)
+    scene = load_fit_scene(args)
+    targets = read_targets(args.target)
+    result = inverse.fit_bump(scene, targets, args.param, iterations=iterations, lr=args.lr,
+                              smoothness=args.smoothness, levels=args.levels,
+                              precondition=args.precondition, sensors=sensors, spp=args.spp,
+                              seed=args.seed, backend=args.backend, raster_spp=args.raster_spp,
+                              checkpoint=checkpoint_path(args), checkpoint_every=args.checkpoint_every,
+                              resume=args.resume, progress=True)
+    os.makedirs(args.outdir, exist_ok=True)
+    written = []
+    tex = os.path.join(args.outdir, "texture.exr")
+    write_exr(tex, result.value)
+    written.append(tex)
+    written.append(plot_history(os.path.join(args.outdir, "loss.png"), result, "texel RMS"))
+    if result.final_image is not None:
+        for k, img in enumerate(result.final_image):
+            written += write_image(os.path.join(args.outdir, f"view{k}.exr"), img)
+    summary = {"param": args.param, "targets": args.target, "sensors": sensors, "texture": tex,
+               "shape": list(result.value.shape), "iterations": iterations, "lr": args.lr,
+               "smoothness": args.smoothness, "levels": args.levels, "precondition": args.precondition,
+               "backend": args.backend, "renders": result.renders, "seconds": result.seconds,
+               "method": result.method, "message": result.message, "history": result.history}
+    path = os.path.join(args.outdir, "results.json")
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            json.dump(summary, f, indent=1)
+    written.append(path)
+    for p in written:
+        print(p)
+    loss = f", final loss {result.history[-1]['loss']:.4e}" if result.history else ""
+    print(f"fit bump: {args.param} {tuple(result.value.shape)} ({result.message}; {result.renders} renders, "
+          f"{result.seconds:.1f} s{loss})")
+    return 0

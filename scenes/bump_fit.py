@@ -1,0 +1,151 @@
+"""The bump-map fit's scene: a diffuse plane with a procedural height map,
+seen by a few cameras and lit by point lights, plus a camera held out of the
+fit (the last sensor).
+
+Choices that make the fit well posed and the measurement honest:
+
+* the height map tiles the plane (``wrap_mode`` repeat, ``tiles`` periods
+  across it) and every camera sees more than one period, so every texel is
+  observed by every view and nothing the held-out view sees is unobserved;
+  the plane fills every image (no background pixels that would flatter the
+  PSNR);
+* ``direct`` integration with a ``multijitter`` sampler whose sample count is
+  a multiple of the number of lights: each pixel gives every light the same
+  number of samples, so the only noise left is the pixel footprint's;
+* ``lights="white"``: two white point lights (one brightness equation per
+  pixel, the harder shape-from-shading case); ``"rgb"``: three coloured
+  ones (colour photometric stereo, three equations per pixel).
+"""
+from __future__ import annotations
+
+import mitsuba as mi
+import numpy as np
+
+from mitsuba_plugins import ReliefError
+
+from . import textures
+
+T = mi.ScalarTransform4f
+
+PARAM = "plane.bsdf.nested_texture.data"   # mi.traverse key of the height map
+LIGHT_SETS = ("white", "rgb")
+HEIGHT_MODES = ("true", "smooth", "flat", "noise")
+
+
+def true_heights(height_res=64, seed=3) -> np.ndarray:
+    """The procedural height map the targets are rendered with, (R, R), in [0, 1]."""
+    return textures.bumps(res=height_res, count=14, seed=seed)
+
+
+def smooth_heights(height_res=16, waves=4, max_frequency=2, seed=5) -> np.ndarray:
+    """A smooth periodic height map, (R, R) in [0, 1]: a few plane waves of 1 to
+    ``max_frequency`` periods per tile (features of several texels even on a
+    small map, where :func:`true_heights`' bumps are a texel or two wide)."""
+    rng = np.random.default_rng(seed)
+    y, x = (np.mgrid[0:height_res, 0:height_res] + 0.5) / height_res
+    h = np.zeros((height_res, height_res))
+    for _ in range(waves):
+        fx, fy = rng.integers(-max_frequency, max_frequency + 1, 2)
+        if fx == 0 and fy == 0:
+            fx = 1
+        h += rng.uniform(0.5, 1.0) * np.cos(2 * np.pi * (fx * x + fy * y) + rng.uniform(0, 2 * np.pi))
+    h = (h - h.min()) / (h.max() - h.min())
+    return h.astype(np.float32)
+
+
+def start_heights(height_res=64, amplitude=1e-3, seed=11) -> np.ndarray:
+    """A tiny smooth non-constant map: where a fit with the built-in
+    ``bumpmap`` has to start (a constant map renders NaN there)."""
+    rng = np.random.default_rng(seed)
+    coarse = rng.standard_normal((4, 4))
+    x = (np.arange(height_res) + 0.5) / height_res * 4 - 0.5
+    i0 = np.floor(x).astype(int)
+    f = x - i0
+    i0, i1 = i0 % 4, (i0 + 1) % 4
+    rows = coarse[i0] * (1 - f)[:, None] + coarse[i1] * f[:, None]
+    h = rows[:, i0] * (1 - f)[None, :] + rows[:, i1] * f[None, :]
+    return (amplitude * h).astype(np.float32)
+
+
+def _camera(azimuth, elevation, res, spp, distance=2.5, fov=30.0):
+    a, e = np.radians(azimuth), np.radians(elevation)
+    origin = [distance * np.cos(e) * np.sin(a), distance * np.sin(e), distance * np.cos(e) * np.cos(a)]
+    return {"type": "perspective", "fov": fov,
+            "to_world": T().look_at(origin=origin, target=[0, 0, 0], up=[0, 1, 0]),
+            "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}},
+            "sampler": {"type": "multijitter", "sample_count": spp}}
+
+
+def _point(azimuth, elevation, intensity, distance=4.0):
+    a, e = np.radians(azimuth), np.radians(elevation)
+    p = [distance * np.cos(e) * np.sin(a), distance * np.sin(e), distance * np.cos(e) * np.cos(a)]
+    return {"type": "point", "position": p, "intensity": {"type": "rgb", "value": list(map(float, intensity))}}
+
+
+def bump_fit(res=128, height_res=64, heights="true", views=3, held_out=True, lights="white",
+             spp=12, bsdf="relief_bumpmap", scale=0.15, tiles=4, albedo=0.8):
+    """Scene dict of the bump-map fit.
+
+    ============== ============================================================================
+    ``res``        image width and height of every camera (default 128)
+    ``height_res`` resolution of the square height map (default 64)
+    ``heights``    ``"true"`` (the map the targets come from: :func:`true_heights`),
+                   ``"smooth"`` (:func:`smooth_heights`, for small maps), ``"flat"`` (zeros: a
+                   starting point for ``relief_bumpmap``), ``"noise"`` (a tiny smooth map:
+                   a starting point the built-in ``bumpmap`` can render) or an (R, R) array
+    ``views``      cameras of the fit, evenly spread in azimuth at 60° elevation (default 3)
+    ``held_out``   add one more camera, the last sensor, at 45° elevation between the
+                   first two: the view to score the fit on (default True)
+    ``lights``     ``"white"`` (two white point lights) or ``"rgb"`` (three coloured ones)
+    ``spp``        samples per pixel (multijitter; a multiple of the light count keeps the
+                   light choice noise-free; default 12)
+    ``bsdf``       ``"relief_bumpmap"`` or Mitsuba's ``"bumpmap"``
+    ``scale``      the bump map's height scale (default 0.15)
+    ``tiles``      periods of the height map across the plane (default 4)
+    ``albedo``     diffuse reflectance of the plane (default 0.8)
+    ============== ============================================================================
+
+    The height map's ``mi.traverse`` key is :data:`PARAM`.
+    """
+    if lights not in LIGHT_SETS:
+        raise ReliefError(f"bump_fit: lights: expected one of {LIGHT_SETS}, got {lights!r}")
+    if bsdf not in ("relief_bumpmap", "bumpmap"):
+        raise ReliefError(f"bump_fit: bsdf: expected 'relief_bumpmap' or 'bumpmap', got {bsdf!r}")
+    if isinstance(heights, str):
+        if heights not in HEIGHT_MODES:
+            raise ReliefError(f"bump_fit: heights: expected one of {HEIGHT_MODES} or an array, got {heights!r}")
+        h = {"true": lambda: true_heights(height_res), "smooth": lambda: smooth_heights(height_res),
+             "flat": lambda: np.zeros((height_res, height_res), np.float32),
+             "noise": lambda: start_heights(height_res)}[heights]()
+    else:
+        h = np.asarray(heights, dtype=np.float32)
+        if h.ndim != 2:
+            raise ReliefError(f"bump_fit: heights: expected an (R, R) array, got shape {h.shape}")
+    d = {
+        "type": "scene",
+        "integrator": {"type": "direct", "bsdf_samples": 0, "emitter_samples": 1},
+        "plane": {
+            "type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2.0),
+            "bsdf": {
+                "type": bsdf, "scale": float(scale),
+                "texture": {"type": "bitmap", "bitmap": mi.Bitmap(np.ascontiguousarray(h)), "raw": True,
+                            "filter_type": "bilinear", "wrap_mode": "repeat",
+                            "to_uv": T().scale([float(tiles), float(tiles), 1.0])},
+                "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": float(albedo)}}}},
+    }
+    if lights == "white":
+        for k, az in enumerate((30.0, 200.0)):
+            d[f"light{k}"] = _point(az, 45.0, (15.0, 15.0, 15.0))
+    else:
+        for k, (az, c) in enumerate(zip((30.0, 150.0, 270.0), np.eye(3))):
+            d[f"light{k}"] = _point(az, 45.0, 30.0 * c)
+    for i in range(views):
+        d[f"view{i}"] = _camera(360.0 * i / views, 60.0, res, spp)
+    if held_out:
+        d["held_out"] = _camera(180.0 / views, 45.0, res, spp)
+    return d
+
+
+def render_targets(scene, spp=144, seed=1000) -> list[np.ndarray]:
+    """One image per sensor of ``scene`` (a low-noise reference at ``spp``)."""
+    return [np.array(mi.render(scene, sensor=i, spp=spp, seed=seed + i)) for i in range(len(scene.sensors()))]

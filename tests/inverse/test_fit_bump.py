@@ -1,0 +1,180 @@
+"""inverse.fit_bump: the fit against targets rendered by Mitsuba from the true
+height map (scored on a view held out of the fit), its gradient against
+central finite differences, checkpoint + resume against an uninterrupted run,
+bad input, and the ``relief fit bump`` command.
+
+Small case (CI time): 32² images, a 16² smooth periodic height map
+(scenes.bump_fit.smooth_heights) tiled 3 times across the plane,
+relief_bumpmap starting flat, 3 views + 1 held out, two white point lights,
+targets at 1024 spp; fit: 60 iterations, lr 0.2, 2 stages (8², 16²), 48 spp.
+"""
+import os
+
+import mitsuba as mi
+import numpy as np
+import pytest
+
+import inverse
+from inverse.fit_bump import Objective, Level, interp_matrix, psnr, smoothness_term
+from mitsuba_plugins import ReliefError
+from scenes import bump_fit as bf
+
+RES, HRES, TILES = 32, 16, 3
+PARAM = bf.PARAM
+
+
+def _scene(heights, bsdf="relief_bumpmap", **kw):
+    return mi.load_dict(bf.bump_fit(res=RES, height_res=HRES, heights=heights, tiles=TILES, bsdf=bsdf, **kw))
+
+
+@pytest.fixture(scope="module")
+def targets():
+    truth = _scene("smooth")
+    return bf.render_targets(truth, spp=1024)
+
+
+def test_small_fit_reaches_40db_on_held_out_view(targets):
+    scene = _scene("flat")
+    n = len(scene.sensors())
+    before = psnr(np.array(mi.render(scene, sensor=n - 1, spp=1024, seed=77)), targets[-1])
+    result = inverse.fit_bump(scene, targets[:-1], PARAM, sensors=list(range(n - 1)), iterations=60,
+                              lr=0.2, levels=2, spp=48)
+    held = psnr(np.array(mi.render(scene, sensor=n - 1, spp=1024, seed=77)), targets[-1])
+    assert before < 30
+    assert held >= 40.0, (before, held)
+    assert result.value.shape == (HRES, HRES, 1)
+    assert len(result.history) == 60 and result.renders == 60 * (n - 1)
+    assert result.history[-1]["loss"] < 0.05 * result.history[0]["loss"]
+    assert [h["resolution"] for h in result.history[::30]] == [[8, 8], [16, 16]]
+    # the fitted texture is left in the scene
+    assert np.allclose(np.array(mi.traverse(scene)[PARAM]), result.value)
+
+
+@pytest.mark.parametrize("backend", ["mitsuba", "raster"])
+def test_gradient_matches_central_differences(targets, backend):
+    scene = _scene("flat")
+    truth = bf.smooth_heights(HRES)[..., None]
+    h = (0.6 * truth + 0.2 * np.roll(truth, 3, axis=1)).astype(np.float32)
+    obj = Objective(scene, PARAM, targets[:2], [0, 1], backend=backend, spp=16, same_seed=True, raster_spp=4)
+    _, g, _ = obj.evaluate(h, iteration=3)
+    eps = 2e-3
+    for flat_index in np.argsort(-np.abs(g).ravel())[:2]:
+        idx = np.unravel_index(flat_index, g.shape)
+        hp, hm = h.copy(), h.copy()
+        hp[idx] += eps
+        hm[idx] -= eps
+        fd = (obj.evaluate(hp, 3, grad=False)[0] - obj.evaluate(hm, 3, grad=False)[0]) / (2 * eps)
+        assert abs(g[idx] - fd) <= 0.02 * abs(fd), (idx, g[idx], fd)   # measured: 0.02 %
+
+
+def test_parametrisation_adjoint_and_smoothness_gradient():
+    rng = np.random.default_rng(0)
+    lvl = Level((5, 7), (16, 12), lam=3.0)
+    z = rng.standard_normal((5, 7, 2))
+    g = rng.standard_normal((16, 12, 2))
+    # <M z, g> = <z, M^T g>
+    assert np.isclose(np.sum(lvl.forward(z) * g), np.sum(z * lvl.adjoint(g)))
+    assert np.allclose(lvl.coarse_of(lvl.latent_of(z)), z)
+    # upsampling reproduces constants and linear ramps between texel centres
+    A = interp_matrix(16, 4)
+    assert np.allclose(A.sum(1), 1.0)
+    h = rng.standard_normal((6, 5, 1))
+    v, gr = smoothness_term(h)
+    e = np.zeros_like(h)
+    e[2, 3, 0] = 1e-6
+    fd = (smoothness_term(h + e)[0] - smoothness_term(h - e)[0]) / 2e-6
+    assert np.isclose(gr[2, 3, 0], fd, rtol=1e-5)
+
+
+def test_checkpoint_resume_equals_uninterrupted(tmp_path, targets):
+    kw = dict(sensors=[0, 1], iterations=6, lr=0.1, levels=2, spp=8)
+    full = inverse.fit_bump(_scene("flat"), targets[:2], PARAM, **kw)
+    ck = str(tmp_path / "bump.npz")
+
+    class Interrupt(Exception):
+        pass
+
+    def stop(entry):
+        if entry["step"] == 4:
+            raise Interrupt
+
+    # the checkpoint of step 3 lies on the stage boundary (3 + 3 iterations)
+    with pytest.raises(Interrupt):
+        inverse.fit_bump(_scene("flat"), targets[:2], PARAM, checkpoint=ck, checkpoint_every=3,
+                         on_step=stop, **kw)
+    resumed = inverse.fit_bump(_scene("flat"), targets[:2], PARAM, checkpoint=ck, checkpoint_every=3,
+                               resume=True, **kw)
+    assert len(resumed.history) == 6
+    assert resumed.renders == full.renders
+    scale = float(np.abs(full.value).max())
+    assert np.allclose(resumed.value, full.value, rtol=0, atol=1e-4 * scale)
+    assert np.allclose([h["loss"] for h in resumed.history], [h["loss"] for h in full.history], rtol=1e-4)
+    # a checkpoint of another fit is refused
+    with pytest.raises(ReliefError, match="another fit"):
+        inverse.fit_bump(_scene("flat"), targets[:2], PARAM, checkpoint=ck, resume=True,
+                         **{**kw, "lr": 0.2})
+
+
+@pytest.fixture(scope="module")
+def small_scene():
+    return _scene("flat", views=2, held_out=False)
+
+
+def _bad(scene, targets, param=PARAM, match=None, **kw):
+    before = np.array(mi.traverse(scene)[PARAM]).copy()
+    with pytest.raises(ReliefError, match=match):
+        inverse.fit_bump(scene, targets, param, iterations=2, **kw)
+    # nothing was written into the scene (no work done)
+    assert np.array_equal(np.array(mi.traverse(scene)[PARAM]), before)
+
+
+def test_bad_input(small_scene):
+    ok = [np.zeros((RES, RES, 3), np.float32)] * 2
+    _bad(small_scene, [np.zeros((RES, RES + 1, 3), np.float32)] * 2, match="shape")
+    _bad(small_scene, [np.zeros((RES, RES, 4), np.float32)] * 2, match="3 channels")
+    nan = np.zeros((RES, RES, 3), np.float32)
+    nan[3, 4, 1] = np.nan
+    _bad(small_scene, [ok[0], nan], match=r"target 1: 1 values are NaN or inf \(first at pixel \(3, 4\)\)")
+    inf = np.zeros((RES, RES, 3), np.float32)
+    inf[0, 0, 0] = np.inf
+    _bad(small_scene, [inf, ok[0]], match="NaN or inf")
+    _bad(small_scene, ok[:1], match="one image per sensor")
+    _bad(small_scene, ok, param="plane.bsdf.nested_texture.nope", match="not in the scene's mi.traverse keys")
+    _bad(small_scene, ok, param="plane.bsdf.scale", match="not differentiable")
+    _bad(small_scene, ok, param="plane.bsdf.nested_bsdf.reflectance.value",
+         match="not a differentiable float texture data array")
+    _bad(small_scene, ok, param="plane.to_world", match="not a differentiable float texture data array")
+    _bad(small_scene, ok, match="backend", backend="opengl")
+    _bad(small_scene, ok, match="lr", lr=-1.0)
+    _bad(small_scene, ok, match="sensors", sensors=[0, 5])
+    _bad(small_scene, ok, match="init", init=np.zeros((3, 3)))
+    _bad(small_scene, ok, match="checkpoint path", checkpoint_every=2)
+
+
+def test_cli_fit_bump(tmp_path, targets):
+    from relief.cli import main
+    from relief.imageio import read_exr, write_exr
+    from scenes.export import export_xml
+    xml = str(tmp_path / "scene.xml")
+    export_xml(bf.bump_fit(res=RES, height_res=HRES, heights="flat", tiles=TILES, views=2, held_out=False), xml)
+    paths = []
+    for k in range(2):
+        paths += ["--target", str(tmp_path / f"v{k}.exr")]
+        write_exr(paths[-1], targets[k])
+    out = str(tmp_path / "out")
+    argv = ["fit", "bump", xml, *paths, "--param", PARAM, "--iterations", "4", "--lr", "0.1",
+            "--levels", "2", "-o", out, "--checkpoint-every", "2"]
+    assert main(argv) == 0
+    tex = read_exr(os.path.join(out, "texture.exr"))
+    assert tex.shape == (HRES, HRES, 1) and np.isfinite(tex).all() and np.abs(tex).max() > 0
+    for name in ("loss.png", "results.json", "view0.exr", "view1.png", "checkpoint.npz"):
+        assert os.path.isfile(os.path.join(out, name)), name
+    # resuming a finished fit changes nothing
+    assert main(argv + ["--resume"]) == 0
+    assert np.array_equal(read_exr(os.path.join(out, "texture.exr")), tex)
+    # bad input: a target of the wrong size, before any work
+    write_exr(str(tmp_path / "small.exr"), np.zeros((8, 8, 3), np.float32))
+    bad = ["fit", "bump", xml, "--target", str(tmp_path / "small.exr"), "--target", paths[1],
+           "--param", PARAM, "-o", str(tmp_path / "bad")]
+    assert main(bad) == 2
+    assert not os.path.exists(os.path.join(str(tmp_path / "bad"), "texture.exr"))
