@@ -53,6 +53,7 @@ from mitsuba_plugins import ReliefError
 
 from . import rasterize
 from . import reflection
+from . import shadow_volume as _sv
 from .camera import Camera
 from .rasterize import Target
 
@@ -193,11 +194,17 @@ def _render_view(v, keep, camera, res, back_faces, ortho=None):
             s = dr.rcp(C - z)
             return mi.Point3f(x * s, y * s, s)
         v = [proj(p) for p in v]
-    frags = rasterize.fragments(v[0], v[1], v[2], camera, target, cull="front" if back_faces else None, c=c)
-    if keep is not None and len(frags):
-        active = dr.gather(mi.Bool, keep, frags.tri)
-    else:
-        active = None
+    # clipped by shadow_volume's homogeneous clipper (near plane and guard band)
+    pc = [camera.to_camera(q, c) for q in v]
+    planes = rasterize.depth_planes(pc[0], pc[1], pc[2], camera, target, c)
+    one = dr.full(mi.Float, 1.0, dr.width(pc[0][0]))
+    frags = _sv.rasterize_homogeneous([[q[0], q[1], q[2], one] for q in pc], planes, camera, target, c)
+    active = None
+    if len(frags):
+        if keep is not None:
+            active = dr.gather(mi.Bool, keep, frags.tri)
+        if back_faces:
+            active = ~frags.front if active is None else active & ~frags.front
     zbuf = rasterize.depth_test(frags, rasterize.clear_depth(target), active=active)
     _, _, z = rasterize.resolve(zbuf)
     if ortho is not None:

@@ -170,15 +170,27 @@ def topology(data) -> Topology:
 
 # -- volume geometry ----------------------------------------------------------------
 
-def _light_opaque(light: HardLight):
-    v = light.position if light.kind == "point" else light.direction
-    return mi.Point3f(*[dr.opaque(mi.Float, float(x)) for x in v])
+def _lights(lights):
+    """(kind, mi.Point3f with one entry per light: positions or directions
+    towards the light).  A single light goes in as opaque scalars: moving it
+    does not recompile."""
+    if isinstance(lights, HardLight):
+        lights = [lights]
+    kinds = {l.kind for l in lights}
+    if len(kinds) != 1:
+        raise ReliefError("raster.shadow_volume: a batch of lights must be all point or all directional lights")
+    kind = kinds.pop()
+    V = np.array([l.position if kind == "point" else l.direction for l in lights], np.float64).reshape(-1, 3)
+    if len(V) == 1:
+        return kind, mi.Point3f(*[dr.opaque(mi.Float, float(x)) for x in V[0]]), 1
+    return kind, mi.Point3f(*[mi.Float(V[:, i].astype(np.float32)) for i in range(3)]), len(V)
 
 
-def _face_corners(data):
-    f0, f1, f2 = data.faces
+def _face_corners(data, f=None):
     P = data.positions
-    return dr.gather(mi.Point3f, P, f0), dr.gather(mi.Point3f, P, f1), dr.gather(mi.Point3f, P, f2)
+    if f is None:
+        return tuple(dr.gather(mi.Point3f, P, data.faces[k]) for k in range(3))
+    return tuple(dr.gather(mi.Point3f, P, dr.gather(mi.UInt32, data.faces[k], f)) for k in range(3))
 
 
 def _solid_angle(a, b, c):
@@ -189,29 +201,38 @@ def _solid_angle(a, b, c):
     return 2.0 * dr.atan2(det, den)
 
 
-def cap_coefficients(data, light: HardLight, *, exclude_parts=()):
-    """Int32 ``sigma`` per face (see the module docstring)."""
+def cap_coefficients(data, lights, *, exclude_parts=()):
+    """Int32 ``sigma`` per (light, face), index ``light * F + face`` (see the
+    module docstring); ``lights``: a HardLight or a list of them."""
     topo = topology(data)
-    v0, v1, v2 = _face_corners(data)
-    Lp = _light_opaque(light)
+    kind, Lv, N = _lights(lights)
+    F = data.triangle_count
+    idx = dr.arange(mi.UInt32, F * N)
+    f = idx % F if N > 1 else idx
+    Lp = dr.gather(mi.Point3f, Lv, idx // F) if N > 1 else Lv
+    v0, v1, v2 = _face_corners(data, f if N > 1 else None)
+    part = dr.gather(mi.UInt32, data.face_part, f)
+    closed = dr.gather(mi.Bool, topo.face_closed, f)
     n = dr.cross(v1 - v0, v2 - v0)
-    side = dr.dot(n, Lp - v0) if light.kind == "point" else dr.dot(n, mi.Vector3f(Lp))
+    side = dr.dot(n, Lp - v0) if kind == "point" else dr.dot(n, mi.Vector3f(Lp))
     toward = side > 0
     away = side < 0
     sigma_open = dr.select(toward, 1, dr.select(away, -1, 0))
     sigma_closed = mi.Int32(dr.select(toward, 1, 0))
-    if light.kind == "point" and any(topo.part_closed):
-        # winding number of each closed part around the light
+    if kind == "point" and any(topo.part_closed):
+        # winding number of each closed part around each light
+        nparts = len(data.parts)
         om = _solid_angle(v0 - Lp, v1 - Lp, v2 - Lp)
-        wsum = dr.zeros(mi.Float, len(data.parts))
-        dr.scatter_reduce(dr.ReduceOp.Add, wsum, om, data.face_part, topo.face_closed)
-        inside = dr.gather(mi.Float, wsum, data.face_part) > 2.0 * math.pi
+        slot = (idx // F) * nparts + part if N > 1 else part
+        wsum = dr.zeros(mi.Float, nparts * N)
+        dr.scatter_reduce(dr.ReduceOp.Add, wsum, om, slot, closed)
+        inside = dr.gather(mi.Float, wsum, slot) > 2.0 * math.pi
         sigma_closed -= mi.Int32(inside)
-    sigma = dr.select(topo.face_closed, sigma_closed, mi.Int32(sigma_open))
+    sigma = dr.select(closed, sigma_closed, mi.Int32(sigma_open))
     if exclude_parts:
         excl = np.zeros(len(data.parts), bool)
         excl[list(exclude_parts)] = True
-        sigma = dr.select(dr.gather(mi.Bool, mi.Bool(excl), data.face_part), 0, sigma)
+        sigma = dr.select(dr.gather(mi.Bool, mi.Bool(excl), part), 0, sigma)
     # degenerate faces occlude nothing
     sigma = dr.select(dr.squared_norm(n) > 0, sigma, 0)
     return mi.Int32(sigma)
@@ -219,13 +240,14 @@ def cap_coefficients(data, light: HardLight, *, exclude_parts=()):
 
 @dataclass
 class Volume:
-    """Shadow-volume triangles of one light in world space, homogeneous.
+    """Shadow-volume triangles of one or more lights in world space, homogeneous.
 
     ``p0, p1, p2``: mi.Point3f corners (a point, or a direction where ``w`` is 0);
     ``w0, w1, w2``: Float 1 (finite) or 0 (at infinity); ``kind``: UInt32
     SIDE / FRONT_CAP / BACK_CAP; ``face``: UInt32 the scene face of a cap
     (the edge's index for side quads); ``plane``: three finite world points
-    spanning the triangle's plane (for depth), unused for back caps.
+    spanning the triangle's plane (for depth), unused for back caps;
+    ``light``: UInt32 index of the triangle's light in the batch.
     """
     p0: mi.Point3f
     p1: mi.Point3f
@@ -236,6 +258,7 @@ class Volume:
     kind: mi.UInt32
     face: mi.UInt32
     plane: tuple
+    light: mi.UInt32
 
     def __len__(self):
         return dr.width(self.kind)
@@ -256,66 +279,92 @@ def _repeat_by(counts: mi.UInt32):
     return dr.prefix_reduce(dr.ReduceOp.Max, owner, exclusive=False)
 
 
-def build(data, light: HardLight, *, caps: bool = True, exclude_parts=()) -> Volume:
-    """The shadow volume of every occluder of ``data`` for ``light``: side quads
-    (two triangles each) and, with ``caps``, front and back caps."""
+def _empty_volume():
+    z3, zf, zu = dr.zeros(mi.Point3f, 0), dr.zeros(mi.Float, 0), dr.zeros(mi.UInt32, 0)
+    return Volume(z3, z3, z3, zf, zf, zf, zu, zu, (z3, z3, z3), zu)
+
+
+def build(data, lights, *, caps: bool = True, exclude_parts=()) -> Volume:
+    """The shadow volumes of every occluder of ``data`` for ``lights`` (a
+    HardLight or a list of them, all point or all directional): side quads (two
+    triangles each) and, with ``caps``, front and back caps."""
     topo = topology(data)
+    if data.triangle_count == 0 or topo.edge_count == 0:
+        return _empty_volume()
     P = data.positions
-    Lp = _light_opaque(light)
-    point = light.kind == "point"
-    sigma = cap_coefficients(data, light, exclude_parts=exclude_parts)
-    # silhouette: edge coefficients
-    c = dr.zeros(mi.Int32, topo.edge_count)
-    contrib = topo.he_sign * dr.gather(mi.Int32, sigma, topo.he_face)
-    dr.scatter_reduce(dr.ReduceOp.Add, c, contrib, topo.he_edge, contrib != 0)
-    dr.eval(c)
-    e = _repeat_by(mi.UInt32(dr.abs(c)))
-    ce = dr.gather(mi.Int32, c, e)
-    ea = dr.gather(mi.Point3f, P, dr.gather(mi.UInt32, topo.edge_a, e))
-    eb = dr.gather(mi.Point3f, P, dr.gather(mi.UInt32, topo.edge_b, e))
-    pos = ce > 0
-    a = dr.select(pos, ea, eb)
-    b = dr.select(pos, eb, ea)
-    if point:
-        a_inf, b_inf = mi.Point3f(a - Lp), mi.Point3f(b - Lp)
-        third = mi.Point3f(Lp) + dr.zeros(mi.Point3f, dr.width(e))
+    kind, Lv, N = _lights(lights)
+    point = kind == "point"
+    F, E, Hn = data.triangle_count, topo.edge_count, dr.width(topo.he_edge)
+    sigma = cap_coefficients(data, lights, exclude_parts=exclude_parts)
+    # silhouette: edge coefficients per (light, edge)
+    c = dr.zeros(mi.Int32, E * N)
+    if N > 1:
+        hi = dr.arange(mi.UInt32, Hn * N)
+        h, hl = hi % Hn, hi // Hn
+        contrib = dr.gather(mi.Int32, topo.he_sign, h) * \
+            dr.gather(mi.Int32, sigma, hl * F + dr.gather(mi.UInt32, topo.he_face, h))
+        dr.scatter_reduce(dr.ReduceOp.Add, c, contrib, hl * E + dr.gather(mi.UInt32, topo.he_edge, h), contrib != 0)
     else:
-        a_inf = b_inf = mi.Point3f(-mi.Vector3f(Lp)) + dr.zeros(mi.Point3f, dr.width(e))
-        third = mi.Point3f(a + mi.Vector3f(Lp) * dr.maximum(dr.norm(b - a), 1e-3))
-    one = dr.full(mi.Float, 1.0, dr.width(e))
-    zero = dr.zeros(mi.Float, dr.width(e))
+        contrib = topo.he_sign * dr.gather(mi.Int32, sigma, topo.he_face)
+        dr.scatter_reduce(dr.ReduceOp.Add, c, contrib, topo.he_edge, contrib != 0)
+    dr.eval(c)
+    ei = _repeat_by(mi.UInt32(dr.abs(c)))
     parts = []
-    # (b, a, a_inf) and (b, a_inf, b_inf): outward for a -> b along the caps
-    parts.append(dict(p0=b, p1=a, p2=a_inf, w0=one, w1=one, w2=zero, kind=SIDE, face=e,
-                      plane=(b, a, third)))
-    if point:
-        parts.append(dict(p0=b, p1=a_inf, p2=b_inf, w0=one, w1=zero, w2=zero, kind=SIDE, face=e,
-                          plane=(b, a, third)))
-    if caps:
-        f = dr.compress(sigma != 0)
-        sg = dr.gather(mi.Int32, sigma, f)
-        v = [dr.gather(mi.Point3f, P, dr.gather(mi.UInt32, data.faces[k], f)) for k in range(3)]
-        fwd = sg > 0
-        q1 = dr.select(fwd, v[1], v[2])
-        q2 = dr.select(fwd, v[2], v[1])
-        nf = dr.width(f)
-        onef, zerof = dr.full(mi.Float, 1.0, nf), dr.zeros(mi.Float, nf)
-        # the face's own plane, corners in the depth pass's order: identical depths
-        parts.append(dict(p0=v[0], p1=q1, p2=q2, w0=onef, w1=onef, w2=onef, kind=FRONT_CAP, face=f,
-                          plane=(v[0], v[1], v[2])))
+    if dr.width(ei):
+        e, el = (ei % E, ei // E) if N > 1 else (ei, dr.zeros(mi.UInt32, dr.width(ei)))
+        Le = dr.gather(mi.Point3f, Lv, el) if N > 1 else Lv
+        ce = dr.gather(mi.Int32, c, ei)
+        ea = dr.gather(mi.Point3f, P, dr.gather(mi.UInt32, topo.edge_a, e))
+        eb = dr.gather(mi.Point3f, P, dr.gather(mi.UInt32, topo.edge_b, e))
+        pos = ce > 0
+        a = dr.select(pos, ea, eb)
+        b = dr.select(pos, eb, ea)
         if point:
-            inf = [mi.Point3f(x - Lp) for x in (v[0], q2, q1)]
-            parts.append(dict(p0=inf[0], p1=inf[1], p2=inf[2], w0=zerof, w1=zerof, w2=zerof,
-                              kind=BACK_CAP, face=f, plane=(v[0], v[1], v[2])))
-    cat = lambda k, tp: tp(*[dr.concat([p[k][i] for p in parts]) for i in range(3)]) if tp is mi.Point3f \
-        else dr.concat([p[k] for p in parts])
-    kinds = dr.concat([dr.full(mi.UInt32, p["kind"], dr.width(p["w0"])) for p in parts])
-    plane = tuple(mi.Point3f(*[dr.concat([p["plane"][j][i] for p in parts]) for i in range(3)])
-                  for j in range(3))
-    vol = Volume(p0=cat("p0", mi.Point3f), p1=cat("p1", mi.Point3f), p2=cat("p2", mi.Point3f),
-                 w0=cat("w0", mi.Float), w1=cat("w1", mi.Float), w2=cat("w2", mi.Float),
-                 kind=kinds, face=dr.concat([mi.UInt32(p["face"]) for p in parts]), plane=plane)
-    dr.eval(vol.p0, vol.p1, vol.p2, vol.w0, vol.w1, vol.w2, vol.kind, vol.face, *vol.plane)
+            a_inf, b_inf = mi.Point3f(a - Le), mi.Point3f(b - Le)
+            third = mi.Point3f(Le) + dr.zeros(mi.Point3f, dr.width(e))
+        else:
+            a_inf = b_inf = mi.Point3f(-mi.Vector3f(Le)) + dr.zeros(mi.Point3f, dr.width(e))
+            third = mi.Point3f(a + mi.Vector3f(Le) * dr.maximum(dr.norm(b - a), 1e-3))
+        one = dr.full(mi.Float, 1.0, dr.width(e))
+        zero = dr.zeros(mi.Float, dr.width(e))
+        # (b, a, a_inf) and (b, a_inf, b_inf): outward for a -> b along the caps
+        parts.append(dict(p0=b, p1=a, p2=a_inf, w0=one, w1=one, w2=zero, kind=SIDE, face=e,
+                          plane=(b, a, third), light=el))
+        if point:
+            parts.append(dict(p0=b, p1=a_inf, p2=b_inf, w0=one, w1=zero, w2=zero, kind=SIDE, face=e,
+                              plane=(b, a, third), light=el))
+    if caps:
+        fi = dr.compress(sigma != 0)
+        if dr.width(fi):
+            f, fl = (fi % F, fi // F) if N > 1 else (fi, dr.zeros(mi.UInt32, dr.width(fi)))
+            Lf = dr.gather(mi.Point3f, Lv, fl) if N > 1 else Lv
+            sg = dr.gather(mi.Int32, sigma, fi)
+            v = _face_corners(data, f)
+            fwd = sg > 0
+            q1 = dr.select(fwd, v[1], v[2])
+            q2 = dr.select(fwd, v[2], v[1])
+            nf = dr.width(f)
+            onef, zerof = dr.full(mi.Float, 1.0, nf), dr.zeros(mi.Float, nf)
+            # the face's own plane, corners in the depth pass's order: identical depths
+            parts.append(dict(p0=v[0], p1=q1, p2=q2, w0=onef, w1=onef, w2=onef, kind=FRONT_CAP, face=f,
+                              plane=(v[0], v[1], v[2]), light=fl))
+            if point:
+                inf = [mi.Point3f(x - Lf) for x in (v[0], q2, q1)]
+                parts.append(dict(p0=inf[0], p1=inf[1], p2=inf[2], w0=zerof, w1=zerof, w2=zerof,
+                                  kind=BACK_CAP, face=f, plane=(v[0], v[1], v[2]), light=fl))
+    if not parts:
+        return _empty_volume()
+    cat1 = lambda xs: xs[0] if len(xs) == 1 else dr.concat(xs)
+    pt = lambda k: mi.Point3f(*[cat1([p[k][i] for p in parts]) for i in range(3)])
+    vol = Volume(p0=pt("p0"), p1=pt("p1"), p2=pt("p2"),
+                 w0=cat1([p["w0"] for p in parts]), w1=cat1([p["w1"] for p in parts]),
+                 w2=cat1([p["w2"] for p in parts]),
+                 kind=cat1([dr.full(mi.UInt32, p["kind"], dr.width(p["w0"])) for p in parts]),
+                 face=cat1([mi.UInt32(p["face"]) for p in parts]),
+                 plane=tuple(mi.Point3f(*[cat1([p["plane"][j][i] for p in parts]) for i in range(3)])
+                             for j in range(3)),
+                 light=cat1([mi.UInt32(p["light"]) for p in parts]))
+    dr.eval(vol.p0, vol.p1, vol.p2, vol.w0, vol.w1, vol.w2, vol.kind, vol.face, *vol.plane, vol.light)
     return vol
 
 
@@ -424,19 +473,36 @@ def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None):
     the depth offsets (ULPs) of the depth pass, applied to the front caps so
     that they stay bit-identical to their faces."""
     c = c or camera.opaque()
-    n = len(vol)
-    if n == 0:
+    if len(vol) == 0:
         return rasterize._empty()
-    ids = dr.arange(mi.UInt32, n)
-    h = [_to_camera_h(camera, p, w, c) for p, w in ((vol.p0, vol.w0), (vol.p1, vol.w1), (vol.p2, vol.w2))]
-    h = [list(x) for x in h]
+    h = [list(_to_camera_h(camera, p, w, c)) for p, w in ((vol.p0, vol.w0), (vol.p1, vol.w1), (vol.p2, vol.w2))]
     # depth planes from the true (finite) planes; back caps at infinity
     pc = [camera.to_camera(q, c) for q in vol.plane]
     pa, pb, pe = rasterize.depth_planes(pc[0], pc[1], pc[2], camera, target, c)
     at_inf = vol.kind == BACK_CAP
-    pa, pb, pe = dr.select(at_inf, 0.0, pa), dr.select(at_inf, 0.0, pb), dr.select(at_inf, 0.0, pe)
+    planes = (dr.select(at_inf, 0.0, pa), dr.select(at_inf, 0.0, pb), dr.select(at_inf, 0.0, pe))
+    offsets = None
+    if face_offsets is not None:
+        cap = vol.kind == FRONT_CAP
+        offsets = dr.select(cap, dr.gather(mi.UInt32, face_offsets, vol.face, cap), 0)
+    return rasterize_homogeneous(h, planes, camera, target, c, offsets)
+
+
+def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None):
+    """Fragments of triangles with homogeneous camera-space corners ``h`` (three
+    lists [x, y, z, w], w = 1 for points, 0 for directions), each with its depth
+    plane ``planes`` (:func:`raster.rasterize.depth_planes`) and optional
+    ``depth_offset`` (UInt32 ULPs); fragment ids index the input triangles.
+    Clipped here against the near plane and the guard band (no far plane), so
+    the rasterizer's own clipper finds every triangle inside."""
+    c = c or camera.opaque()
+    n = dr.width(h[0][0])
+    if n == 0:
+        return rasterize._empty()
+    ids = dr.arange(mi.UInt32, n)
+    pa, pb, pe = planes
     dr.eval(pa, pb, pe)
-    # homogeneous clip: only triangles straddling a plane go through the clipper
+    # only triangles straddling a plane go through the clipper
     pls = _clip_planes(camera, target, c)
     inside_all = mi.Bool(True)
     outside_any = mi.Bool(False)
@@ -464,9 +530,15 @@ def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None):
     if dr.width(cut):
         cv = [g(v, cut) for v in h]
         ct = dr.gather(mi.UInt32, ids, cut)
-        for pl in pls:
+        # planes some straddling triangle reaches across (one host sync for all)
+        crossing = [dr.any(dr.minimum(dr.minimum(_hdist(pl, cv[0]), _hdist(pl, cv[1])), _hdist(pl, cv[2])) < 0)
+                    for pl in pls]
+        dr.eval(crossing)
+        for pl, cross in zip(pls, crossing):
             if dr.width(ct) == 0:
                 break
+            if not bool(cross[0]):
+                continue
             a0, a1, a2, ct = _hclip_plane(cv[0], cv[1], cv[2], ct, pl)
             cv = [a0, a1, a2]
         if dr.width(ct):
@@ -480,12 +552,9 @@ def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None):
     else:
         Q, tri = q[0], tris[0]
     cam_id = _identity_camera(camera)
-    # planes go by position in the input; fragments report the volume triangle ids
+    # planes and offsets go by position in the rasterizer's input; fragments report our ids
     planes = tuple(dr.gather(mi.Float, x, tri) for x in (pa, pb, pe))
-    offsets = None
-    if face_offsets is not None:
-        cap = dr.gather(mi.UInt32, vol.kind, tri) == FRONT_CAP
-        offsets = dr.select(cap, dr.gather(mi.UInt32, face_offsets, dr.gather(mi.UInt32, vol.face, tri), cap), 0)
+    offsets = None if depth_offset is None else dr.gather(mi.UInt32, depth_offset, tri)
     return rasterize.fragments(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
                                depth_offset=offsets, c=cam_id.opaque())
 
@@ -515,23 +584,31 @@ def states(method: str, bits: int = 8):
 
 @dataclass
 class Mask:
-    """Result of :func:`mask`: ``stencil`` UInt32 per sample, ``shadowed`` Bool
-    per sample (stencil != 0), ``fragments`` the volume's fragment count."""
+    """Result of :func:`mask`: ``stencil`` UInt32 per sample (light-major for a
+    batch: ``light * target.size + sample``), ``shadowed`` Bool (stencil != 0),
+    ``fragments`` the volumes' fragment count."""
     stencil: mi.UInt32
     shadowed: mi.Bool
     fragments: int
 
 
-def mask(data, target, zbuf, light: HardLight, method: str = "zfail", *, c=None, exclude_parts=(),
-         bits: int = 8, stencil=None, face_offsets=None) -> Mask:
-    """Step 2 of the lecture's three-pass frame for one light: the stencil mask
-    over the depth buffer ``zbuf`` (UInt64, from the depth pass on ``target``).
+def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_parts=(),
+         bits: int = 8, face_offsets=None) -> Mask:
+    """Step 2 of the lecture's three-pass frame: the stencil mask of each light
+    (a HardLight or a list of them, one stencil buffer each) over the depth
+    buffer ``zbuf`` (UInt64, from the depth pass on ``target``).
     ``exclude_parts``: parts that cast no shadow (an area light's own shape);
     ``face_offsets``: see :func:`rasterize_volume`."""
     state = states(method, bits)
     c = c or data.camera.opaque()
-    vol = build(data, light, caps=(method == "zfail"), exclude_parts=exclude_parts)
+    N = 1 if isinstance(lights, HardLight) else len(lights)
+    vol = build(data, lights, caps=(method == "zfail"), exclude_parts=exclude_parts)
     frags = rasterize_volume(vol, data.camera, target, c, face_offsets)
-    s0 = _stencil.clear(target.size) if stencil is None else stencil
-    res = _stencil.draw(frags, state, zbuf, s0)
+    size = target.size
+    if N > 1 and len(frags):
+        # one stencil (and a copy of the depth buffer) per light
+        light = dr.gather(mi.UInt32, vol.light, frags.tri)
+        frags = rasterize.Fragments(frags.sample + light * size, frags.tri, frags.depth, frags.front)
+        zbuf = dr.gather(mi.UInt64, zbuf, dr.arange(mi.UInt32, size * N) % size)
+    res = _stencil.draw(frags, state, zbuf, _stencil.clear(size * N))
     return Mask(res.stencil, res.stencil != 0, len(frags))

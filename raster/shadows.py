@@ -114,16 +114,17 @@ class ShadowPass:
             self._first = int(v[0]) if len(v) else -1
         return self._first
 
-    def hard_light(self, light, ds, active):
-        """(kind, position or direction towards the light) of this light sample,
-        read from ``ds`` and checked to be the same in every lane."""
+    def hard_light(self, light, k, ds, active):
+        """(kind, position or direction towards the light) of sample ``k`` of
+        ``light``, read from ``ds``; the first sample of an area or environment
+        emitter is checked to be the same in every lane."""
         i = self._first_valid()
         if i < 0:
             return None
         directional = light.kind in ("directional", "infinite")
         src = ds.d if directional else ds.p
-        v = np.array([float(dr.gather(mi.Float, src[j], mi.UInt32(i))[0]) for j in range(3)])
-        if light.kind in ("area", "infinite"):
+        v = np.array(dr.gather(mi.Point3f, mi.Point3f(src), mi.UInt32(i)), dtype=np.float64).reshape(3)
+        if light.kind in ("area", "infinite") and k == 0:
             dev = dr.max(dr.select(active, dr.norm(src - mi.Vector3f(*[float(x) for x in v])), 0.0))
             scale = 1.0 if directional else max(1.0, float(np.abs(v).max()))
             if float(dev[0]) > 1e-4 * scale:
@@ -142,7 +143,7 @@ class ShadowPass:
             return mi.Float(1.0)
         opaque = _same(si.p, self.gb.p)
         active = self.gb.valid & (ds.pdf > 0) if opaque else (ds.pdf > 0)
-        hl = self.hard_light(light, ds, active if opaque else self.gb.valid)
+        hl = self.hard_light(light, k, ds, active if opaque else self.gb.valid)
         if hl is None:
             return mi.Float(1.0)
         kind, v = hl
