@@ -25,6 +25,7 @@ from . import shading as _shading
 from . import scene as _scene
 from . import shadows as _shadows
 from . import transparency as _transparency
+from . import reflection_map as _reflection_map
 from .rasterize import Target
 
 
@@ -173,7 +174,9 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
            sphere_segments: int = _scene.DEFAULT_SPHERE_SEGMENTS,
            disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = 16,
            transparency: str | None = "exact", layers: int = 8,
-           shadows: str = "none", shadow_map=None) -> Frame:
+           shadows: str = "none", shadow_map=None, reflections: str | None = "env",
+           cubemap_size: int = 64, cubemaps: dict | None = None,
+           lighting: str = "world") -> Frame:
     """Rasterize ``scene`` (an ``mi.Scene``, or a :class:`raster.scene.SceneData`
     from :func:`raster.scene.load` to reuse an import) as seen by ``sensor``.
 
@@ -205,10 +208,19 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
                         'peel' or 'exact' (default; see :mod:`raster.transparency`), None:
                         drawn opaque; dielectrics refract the environment unless None
     ``layers``          most transparent layers composited per sample (default 8)
+    ``reflections``     mirrors (conductor, smooth plastic's coat; raster.reflection_map):
+                        'env' (default: the environment emitter along R), 'dynamic' (cube
+                        maps rendered by the rasterizer from each mirror's centre, every
+                        frame; raster.dynamic_cubemap), 'none'/None
+    ``cubemap_size``    texels per face side of dynamic cube maps (default 64)
+    ``cubemaps``        {part index: lookup} to use instead of rendering ('dynamic')
+    ``lighting``        'world' (default) or 'tangent': N.L, N.H computed in tangent
+                        space for lambert/phong (raster.tangent_lighting); same image
     =================== =================================================================
     """
     _check_variant()
     _transparency.check(transparency, layers)
+    _reflection_map.check(reflections)
     if isinstance(scene, _scene.SceneData):
         data = scene
     else:
@@ -235,7 +247,14 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
         face_offsets=None if offsets is None else dr.gather(mi.UInt32, offsets, data.face_part))
     visibility = shadow_pass.combined(visibility)
     color = _shading.shade(gb, data, shading, phong=phong, xtoon=xtoon, visibility=visibility,
-                           texture_filter=texture_filter, sample_index=shadow_pass.sample_index)
+                           texture_filter=texture_filter, sample_index=shadow_pass.sample_index,
+                           lighting=lighting)
+    if reflections == "dynamic" and cubemaps is None and _reflection_map.mirror_parts(data):
+        from . import dynamic_cubemap
+        cubemaps = dynamic_cubemap.cubemaps(data, cubemap_size, shading=shading, shadows=shadows,
+                                            shadow_map=shadow_map, phong=phong, xtoon=xtoon,
+                                            texture_filter=texture_filter, lighting=lighting)
+    color = _reflection_map.apply(gb, data, color, reflections, mode=shading, cubemaps=cubemaps)
     if transparency is not None and _transparency.needed(data):
         color = _transparency.render_color(
             data, target, frags, method=transparency, layers=layers, mode=shading, c=c, zbuf=zbuf, gb=gb,

@@ -251,11 +251,14 @@ def mapped_normals(gb, data, n):
 
 
 def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon: XToon | None = None,
-          visibility=None, sample_index=None, texture_filter: str = "mitsuba") -> mi.Spectrum:
+          visibility=None, sample_index=None, texture_filter: str = "mitsuba",
+          lighting: str = "world") -> mi.Spectrum:
     """Radiance (or Phong / X-Toon intensity) per G-buffer sample; background
     where not valid."""
     if mode not in MODES:
         raise ReliefError(f"raster: shading: expected one of {', '.join(MODES)}, got {mode!r}")
+    from .tangent_lighting import check as _check_lighting
+    _check_lighting(lighting)
     if texture_filter not in TEXTURE_FILTERS:
         raise ReliefError(f"raster: texture_filter: expected one of {', '.join(TEXTURE_FILTERS)}, "
                           f"got {texture_filter!r}")
@@ -283,6 +286,11 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon:
         n_sh = mapped_normals(gb, data, n_sh)
     if mode == "xtoon":
         return _xtoon(gb, data, si, n_sh, odiff, xtoon or XToon(), valid)
+    from .tangent_lighting import TangentSpace
+    space = None    # lighting='tangent': L, V, H and N in tangent space (raster.tangent_lighting)
+    if lighting == "tangent" and mode in ("lambert", "phong"):
+        space = TangentSpace(gb, data, si.sh_frame)
+        n_sh = space.n
     n_view = dr.select(toward_viewer, n_sh, -n_sh)
     lit_side = valid & (toward_viewer | two_sided)
     op = lambda x: dr.opaque(mi.Float, float(x))    # constants as opaque: no recompiles
@@ -300,7 +308,7 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon:
         """Contribution of sample ``u`` of ``light`` (without the 1/samples weight)."""
         ds, w = light.emitter.sample_direction(si, u, valid)
         active = valid & (ds.pdf > 0)
-        L = ds.d
+        L = ds.d if space is None else space(ds.d)
         if mode == "lambert":
             n_eff = dr.select(two_sided, n_view, n_sh)
             cos_o = dr.maximum(dr.dot(n_eff, L), 0.0)
@@ -316,7 +324,7 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon:
             else:
                 ip, fatt = w, 1.0
             ndl = dr.dot(n_view, L)
-            H = dr.normalize(L - gb.d)
+            H = dr.normalize(L - (gb.d if space is None else space(gb.d)))
             ndh = dr.maximum(dr.dot(n_view, H), 0.0)
             spec = dr.select(ndl > 0, dr.power(ndh, consts["n"]), 0.0)
             c = fatt * ip * (consts["kd"] * odiff * dr.maximum(ndl, 0.0) + consts["ks"] * consts["os"] * spec)
