@@ -4,7 +4,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from benchmarks.timing import interleaved
+from benchmarks.timing import interleaved, render_timer
 
 RES, SPP = 128, 16
 
@@ -33,22 +33,16 @@ def _scene(obj_bsdf, shape="sphere", light="area"):
     return mi.load_dict(d, optimize=False)
 
 
-def _timer(scene):
-    def go():
-        dr.eval(mi.render(scene, seed=0))
-        dr.sync_thread()
-    return go
-
 
 def run():
     rows = []
     for light in ("area", "env"):
         ours = _scene({"type": "relief_dielectric", "int_ior": 1.5}, light=light)
         ref = _scene({"type": "dielectric", "int_ior": 1.5}, light=light)
-        rows.append((f"relief_dielectric / dielectric (sphere, {light})", *interleaved(_timer(ours), _timer(ref))))
+        rows.append((f"relief_dielectric / dielectric (sphere, {light})", *interleaved(render_timer(ours), render_timer(ref))))
     nested = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.8, 0.4, 0.2]}}
     for light in ("area", "env"):
         ours = _scene({"type": "relief_filter", "transmission": 0.75, "bsdf": nested}, shape="rectangle", light=light)
         ref = _scene({"type": "mask", "opacity": 0.25, "bsdf": nested}, shape="rectangle", light=light)
-        rows.append((f"relief_filter / mask (quad, {light})", *interleaved(_timer(ours), _timer(ref))))
+        rows.append((f"relief_filter / mask (quad, {light})", *interleaved(render_timer(ours), render_timer(ref))))
     return rows

@@ -5,7 +5,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from benchmarks.timing import interleaved
+from benchmarks.timing import interleaved, render_timer
 
 RES, SPP = 128, 16
 MAP_W, MAP_H = 256, 129          # lat-long map; the cube has MAP_W / 4 texels per face side
@@ -37,12 +37,6 @@ def _scene(emitter, bsdf):
     }, optimize=False)
 
 
-def _timer(scene):
-    def go():
-        dr.eval(mi.render(scene, seed=0))
-        dr.sync_thread()
-    return go
-
 
 def run():
     lat, cross = _sky()
@@ -50,9 +44,9 @@ def run():
     bsdfs = {"diffuse": {"type": "diffuse"}, "roughconductor": {"type": "roughconductor", "alpha": 0.1}}
     rows = []
     for name, bsdf in bsdfs.items():
-        ref = _timer(_scene({"type": "envmap", "bitmap": mi.Bitmap(lat), "to_world": rot}, bsdf))
-        ours = _timer(_scene({"type": "relief_envmap", "bitmap": mi.Bitmap(lat), "to_world": rot}, bsdf))
-        cube = _timer(_scene({"type": "relief_cubemap", "bitmap": mi.Bitmap(cross), "to_world": rot}, bsdf))
+        ref = render_timer(_scene({"type": "envmap", "bitmap": mi.Bitmap(lat), "to_world": rot}, bsdf))
+        ours = render_timer(_scene({"type": "relief_envmap", "bitmap": mi.Bitmap(lat), "to_world": rot}, bsdf))
+        cube = render_timer(_scene({"type": "relief_cubemap", "bitmap": mi.Bitmap(cross), "to_world": rot}, bsdf))
         t_ours, t_ref = interleaved(ours, ref)
         rows.append((f"relief_envmap / envmap, {name}", t_ours, t_ref))
         t_cube, t_ref = interleaved(cube, ref)

@@ -5,7 +5,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from benchmarks.timing import interleaved
+from benchmarks.timing import interleaved, render_timer
 
 RES, SPP, TEX = 128, 16, 256
 
@@ -44,12 +44,6 @@ def _scene(bsdf, shape):
     }, optimize=False)
 
 
-def _timer(scene):
-    def go():
-        dr.eval(mi.render(scene, seed=0))
-        dr.sync_thread()
-    return go
-
 
 def run():
     height, tilt, tilt_scale, nmap = _maps()
@@ -73,6 +67,6 @@ def run():
         ]
         for label, ours, ref in pairs:
             rows.append((f"{label} ({where})",
-                         *interleaved(_timer(_scene(ours, shape)), _timer(_scene(ref, shape)),
+                         *interleaved(render_timer(_scene(ours, shape)), render_timer(_scene(ref, shape)),
                                      repeat=11, warmup=2)))
     return rows

@@ -26,3 +26,14 @@ def interleaved(fn_a, fn_b, repeat: int = 7, warmup: int = 2) -> tuple[float, fl
         t = time.perf_counter(); fn_a(); ta = min(ta, time.perf_counter() - t)
         t = time.perf_counter(); fn_b(); tb = min(tb, time.perf_counter() - t)
     return ta, tb
+
+
+def render_timer(scene, seed: int = 0):
+    """A function that renders ``scene`` with Mitsuba and waits for the result."""
+    import drjit as dr
+    import mitsuba as mi
+
+    def go():
+        dr.eval(mi.render(scene, seed=seed))
+        dr.sync_thread()
+    return go
