@@ -234,3 +234,21 @@ def attach_scene(scene: mi.Scene) -> int:
             sph.fixed = True
             n += 1
     return n
+
+
+def traverse_infinite(emitter, callback) -> None:
+    """The ``mi.traverse`` keys shared by relief's environment emitters (as the built-in envmap)."""
+    callback.put("scale", emitter.m_scale, mi.ParamFlags.Differentiable)
+    callback.put("data", emitter.m_data, mi.ParamFlags.Differentiable | mi.ParamFlags.Discontinuous)
+    callback.put("to_world", emitter.m_to_world, mi.ParamFlags.NonDifferentiable)
+
+
+def infinite_parameters_changed(emitter, keys) -> None:
+    """Rebuild what depends on the changed keys; values stay opaque so an update never recompiles."""
+    if not keys or "data" in keys:
+        emitter._rebuild()
+    if not keys or "to_world" in keys:
+        emitter.m_to_world = emitter.m_to_world.update()
+        dr.make_opaque(emitter.m_to_world)
+    if not keys or "scale" in keys:
+        dr.make_opaque(emitter.m_scale)

@@ -158,18 +158,10 @@ def _build():
 
         def traverse(self, callback):
             super().traverse(callback)
-            callback.put("scale", self.m_scale, mi.ParamFlags.Differentiable)
-            callback.put("data", self.m_data, mi.ParamFlags.Differentiable | mi.ParamFlags.Discontinuous)
-            callback.put("to_world", self.m_to_world, mi.ParamFlags.NonDifferentiable)
+            inf.traverse_infinite(self, callback)
 
         def parameters_changed(self, keys):
-            if not keys or "data" in keys:
-                self._rebuild()
-            if not keys or "to_world" in keys:
-                self.m_to_world = self.m_to_world.update()
-                dr.make_opaque(self.m_to_world)
-            if not keys or "scale" in keys:
-                dr.make_opaque(self.m_scale)
+            inf.infinite_parameters_changed(self, keys)
             super().parameters_changed(keys)
 
         # -- geometry -----------------------------------------------------
