@@ -27,6 +27,13 @@ def add_parser(sub):
                    help="compositing of transparent surfaces (relief_filter, mask); none: drawn opaque, "
                         "no refraction (default exact)")
     p.add_argument("--layers", type=int, default=8, help="most transparent layers per sample (default 8)")
+    p.add_argument("--reflections", default="env", choices=("none", "env", "dynamic"),
+                   help="mirrors (conductor, smooth plastic): env = the environment along R (default), "
+                        "dynamic = cube maps rendered from each mirror's centre, none")
+    p.add_argument("--cubemap-size", type=int, default=64,
+                   help="texels per face side of dynamic cube maps (default 64)")
+    p.add_argument("--lighting", default="world", choices=("world", "tangent"),
+                   help="space of N.L and N.H for lambert/phong: world (default) or tangent")
     p.set_defaults(func=run)
 
 
@@ -73,7 +80,8 @@ def run(args):
     import raster
     frame = raster.render(scene, spp=args.spp, shading=args.shading, sensor=args.sensor, cull=args.cull,
                           transparency=None if args.transparency == "none" else args.transparency,
-                          layers=args.layers)
+                          layers=args.layers, reflections=args.reflections, cubemap_size=args.cubemap_size,
+                          lighting=args.lighting)
     out = frame.numpy()
     layers = {a: out[a] for a in aovs}
     for path in write_layers(args.output, out["color"], layers):
