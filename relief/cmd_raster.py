@@ -10,7 +10,7 @@ import os
 
 from .scene_args import add_scene_args, load_scene
 
-AOVS = {"depth": "Y", "normal": "XYZ", "uv": "UV", "shape_index": "Y"}
+AOVS = {"depth": "Y", "normal": "XYZ", "uv": "UV", "shape_index": "Y", "stencil": "Y"}
 
 
 def add_parser(sub):
@@ -34,7 +34,45 @@ def add_parser(sub):
                    help="texels per face side of dynamic cube maps (default 64)")
     p.add_argument("--lighting", default="world", choices=("world", "tangent"),
                    help="space of N.L and N.H for lambert/phong: world (default) or tangent")
+    _add_shadow_args(p)
     p.set_defaults(func=run)
+
+
+def _add_shadow_args(p):
+    # raster.shadows, raster.shadow_map, raster.mirror
+    p.add_argument("--shadows", default="none",
+                   choices=("none", "map", "volume-zpass", "volume-zfail", "volume-xor"),
+                   help="shadows: shadow maps or stencil shadow volumes (depth pass, depth fail, XOR); "
+                        "area emitters get soft shadows (default none)")
+    p.add_argument("--light-samples", type=int, default=16,
+                   help="samples (hard shadows) per area/environment emitter (default 16)")
+    p.add_argument("--shadow-map-size", type=int, default=1024, help="shadow map texels per side (default 1024)")
+    p.add_argument("--shadow-bias", type=float, default=None,
+                   help="constant shadow-map depth bias, world units (default 1e-4 x scene radius)")
+    p.add_argument("--shadow-slope-bias", type=float, default=1.5,
+                   help="slope-scaled shadow-map bias in texels (default 1.5)")
+    p.add_argument("--shadow-back-faces", action="store_true",
+                   help="draw only faces turned away from the light into shadow maps")
+    p.add_argument("--pcf", type=int, default=1, help="percentage-closer filter width, odd (default 1: off)")
+    p.add_argument("--mirror", default=None,
+                   help="planar mirror shape (id or index): render it by raster.mirror")
+    p.add_argument("--mirror-method", default="stencil", choices=("stencil", "naive"),
+                   help="planar reflection: the lecture's stencil method (default) or the naive one")
+
+
+def _render_shadowed(scene, args, **kw):
+    import raster
+    from raster import mirror, shadow_map
+    settings = shadow_map.Settings(resolution=args.shadow_map_size, bias=args.shadow_bias,
+                                   slope_bias=args.shadow_slope_bias, back_faces=args.shadow_back_faces,
+                                   pcf=args.pcf)
+    if args.mirror is not None:
+        m = int(args.mirror) if args.mirror.isdigit() else args.mirror
+        return mirror.render(scene, m, method=args.mirror_method, spp=args.spp, shading=args.shading,
+                             shadows=args.shadows, shadow_map=settings, sensor=args.sensor,
+                             light_samples=args.light_samples)
+    return raster.render(scene, shadows=args.shadows, shadow_map=settings, light_samples=args.light_samples,
+                         **kw)
 
 
 def _parse_aovs(spec: str) -> list[str]:
@@ -77,8 +115,7 @@ def run(args):
     if args.spp < 1:
         raise ReliefError(f"--spp: expected a positive square number, got {args.spp}")
     scene = load_scene(args.scene, args.variant)
-    import raster
-    frame = raster.render(scene, spp=args.spp, shading=args.shading, sensor=args.sensor, cull=args.cull,
+    frame = _render_shadowed(scene, args, spp=args.spp, shading=args.shading, sensor=args.sensor, cull=args.cull,
                           transparency=None if args.transparency == "none" else args.transparency,
                           layers=args.layers, reflections=args.reflections, cubemap_size=args.cubemap_size,
                           lighting=args.lighting)

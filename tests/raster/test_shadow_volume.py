@@ -193,3 +193,34 @@ def test_bad_method_is_refused(three_lights):
     from mitsuba_plugins import ReliefError
     with pytest.raises(ReliefError, match="shadows"):
         raster.render(three_lights, shadows="volume")
+
+
+XML = """<scene version="3.0.0">
+    <sensor type="perspective">
+        <float name="fov" value="45"/>
+        <transform name="to_world"><lookat origin="0.5, 4, 4" target="0, 0, 0" up="0, 1, 0"/></transform>
+        <film type="hdrfilm"><integer name="width" value="40"/><integer name="height" value="30"/></film>
+    </sensor>
+    <emitter type="point"><point name="position" x="1" y="3" z="1"/><rgb name="intensity" value="10"/></emitter>
+    <shape type="rectangle"><transform name="to_world"><rotate x="1" angle="-90"/><scale value="3"/></transform></shape>
+    <shape type="cube"><transform name="to_world"><scale value="0.4"/><translate y="0.6"/></transform></shape>
+</scene>
+"""
+
+
+def test_cli_shadows_and_stencil_layer(tmp_path):
+    import OpenEXR
+    from relief.cli import main
+    path = tmp_path / "s.xml"
+    path.write_text(XML)
+    out = tmp_path / "r.exr"
+    assert main(["raster", str(path), "-o", str(out), "--shadows", "volume-zfail", "--aov", "stencil"]) == 0
+    ch = OpenEXR.File(str(out)).channels()
+    sc = mi.load_file(str(path))
+    f = raster.render(sc, shadows="volume-zfail")
+    assert np.array_equal(ch["stencil.Y"].pixels, np.asarray(f.stencil).astype(np.float32))
+    assert np.allclose(ch["RGB"].pixels, np.asarray(f.color))
+    assert (np.asarray(f.lit) == 0).sum() > 20
+    assert main(["raster", str(path), "-o", str(tmp_path / "m.exr"), "--shadows", "map", "--pcf", "3",
+                 "--shadow-map-size", "256"]) == 0
+    assert main(["raster", str(path), "-o", str(tmp_path / "x.exr"), "--pcf", "2", "--shadows", "map"]) == 2
