@@ -174,3 +174,26 @@ def test_cli_reflections(tmp_path):
         assert (img[..., 0] > 0.5).any() == (mode == "dynamic")   # the box, seen in the mirror
     with pytest.raises(SystemExit):
         main(["raster", str(path), "-o", str(tmp_path / "x.exr"), "--reflections", "mirror"])
+
+
+def test_gradient_through_the_dynamic_map():
+    """d image / d box radiance reaches the mirror through the cube map (the box
+    itself is outside the view): AD vs central differences (measured 4.0641 vs 4.0640)."""
+    sc = _scene([5.0, 0.0, 2.0], 1.0, res=32)
+    params = mi.traverse(sc)
+    key = "box.emitter.radiance.value"
+    w = mi.TensorXf(np.random.default_rng(1).random((32, 32, 3)).astype(np.float32))
+    loss = lambda: dr.sum(raster.render(sc, reflections="dynamic", cubemap_size=16).color * w, axis=None)  # noqa
+    dr.enable_grad(params[key])
+    params.update()
+    dr.backward(loss())
+    g = float(np.array(dr.grad(params[key])).ravel()[0])
+    base = np.array(params[key]).ravel()
+    dr.disable_grad(params[key])
+    vals = []
+    for sgn in (1, -1):
+        params[key] = mi.Color3f(*[float(x) for x in base + sgn * 0.05 * np.array([1.0, 0, 0])])
+        params.update()
+        vals.append(float(np.asarray(loss()).ravel()[0]))
+    fd = (vals[0] - vals[1]) / 0.1
+    assert fd > 0.5 and abs(g - fd) <= 0.02 * fd, (g, fd)

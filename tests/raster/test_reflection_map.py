@@ -96,8 +96,9 @@ MIRRORS = {
 def test_mirror_sphere_in_envmap_matches_path(name):
     """Mirror sphere: F Ks L_env(R) against path tracing at max_depth 2.
     Measured (40x40, raster spp 16 vs Mitsuba spp 1024): mean abs error over the
-    sphere's interior 2.3e-3 (conductor), 1.6e-3 (gold), at the level of the
-    difference between two Mitsuba renders of other seeds."""
+    sphere's interior 2.9e-3 (conductor), 2.0e-3 (gold), 2.0e-4 (plastic), the
+    level of the difference between two Mitsuba renders of other seeds (3.0e-3,
+    2.1e-3, 2.1e-4: Mitsuba's pixel integration of a fast-varying reflection)."""
     sc = _scene({"ball": {"type": "sphere", "radius": 1.0, "bsdf": MIRRORS[name]}}, ENVS["envmap"]())
     ref = np.array(mi.render(sc, spp=512))
     ref2 = np.array(mi.render(sc, spp=512, seed=1))
@@ -116,7 +117,8 @@ def test_mirror_sphere_in_envmap_matches_path(name):
 
 def test_mirror_plane_and_relief_cubemap_match_path():
     """A tilted mirror rectangle (R varies slowly: tight agreement), and a
-    mirror sphere reflecting a relief_cubemap (cube lookup by the plugin)."""
+    mirror sphere reflecting a relief_cubemap (cube lookup by the plugin).
+    Measured: plane 1.9e-4 mean, 2e-3 max; cube map 2.1e-3 (Mitsuba seeds: 2.4e-3)."""
     plane = {"mirror": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -25).scale(1.5),
                         "bsdf": {"type": "conductor", "material": "Cu"}}}
     sc = _scene(plane, ENVS["relief_envmap"](), origin=(0, 1.5, 3.0))
