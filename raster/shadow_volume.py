@@ -106,6 +106,8 @@ class Topology:
                    ``he_sign``: Int32 +1 if the face runs a -> b, else -1
     ``face_closed`` Bool per face: its part is closed
     ``part_closed`` list of bool per part
+    ``part_plane`` per part: (unit normal, offset) numpy when the part is planar
+                   (an open sheet: its volume lies behind its plane), else None
     ``edge_count`` number of edges
     ============== ================================================================
     """
@@ -117,6 +119,7 @@ class Topology:
     face_closed: mi.Bool
     part_closed: list
     edge_count: int
+    part_plane: list = None
 
 
 def topology(data) -> Topology:
@@ -158,14 +161,33 @@ def topology(data) -> Topology:
     part_bad = np.zeros(nparts, bool)
     np.logical_or.at(part_bad, epart, ~edge_ok[he_edge])
     part_closed = [(not part_bad[i]) and data.parts[i].triangle_count > 0 for i in range(nparts)]
+    part_plane = [_plane_of(P, faces[fpart == i]) if not part_closed[i] else None for i in range(nparts)]
     topo = Topology(
         edge_a=mi.UInt32(ekeys[:, 0].astype(np.uint32)), edge_b=mi.UInt32(ekeys[:, 1].astype(np.uint32)),
         he_edge=mi.UInt32(he_edge.astype(np.uint32)), he_face=mi.UInt32(hf.astype(np.uint32)),
         he_sign=mi.Int32(sign.astype(np.int32)),
         face_closed=mi.Bool(np.array(part_closed, bool)[fpart]),
-        part_closed=part_closed, edge_count=E)
+        part_closed=part_closed, edge_count=E, part_plane=part_plane)
     data.__dict__["_relief_topology"] = topo
     return topo
+
+
+def _plane_of(P, F):
+    """(n, d) with n.x = d for every vertex of faces F (relative tolerance 1e-6), or None."""
+    if len(F) == 0:
+        return None
+    V = P[np.unique(F.ravel())].astype(np.float64)
+    tri = V[np.searchsorted(np.unique(F.ravel()), F)]
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n = cr[np.argmax(np.linalg.norm(cr, axis=1))]
+    if not np.linalg.norm(n) > 0:
+        return None
+    n = n / np.linalg.norm(n)
+    d = float(np.dot(V[0], n))
+    size = max(float(np.ptp(V, 0).max()), 1e-30)
+    if np.abs(V @ n - d).max() > 1e-6 * size:
+        return None
+    return n, d
 
 
 # -- volume geometry ----------------------------------------------------------------
@@ -602,6 +624,7 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
     state = states(method, bits)
     c = c or data.camera.opaque()
     N = 1 if isinstance(lights, HardLight) else len(lights)
+    exclude_parts = tuple(exclude_parts) + tuple(idle_sheets(data, target, zbuf, lights, c))
     vol = build(data, lights, caps=(method == "zfail"), exclude_parts=exclude_parts)
     frags = rasterize_volume(vol, data.camera, target, c, face_offsets)
     size = target.size
@@ -612,3 +635,37 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
         zbuf = dr.gather(mi.UInt64, zbuf, dr.arange(mi.UInt32, size * N) % size)
     res = _stencil.draw(frags, state, zbuf, _stencil.clear(size * N))
     return Mask(res.stencil, res.stencil != 0, len(frags))
+
+
+def idle_sheets(data, target, zbuf, lights, c=None):
+    """Planar open parts whose shadow volume holds no visible sample: every
+    visible point is on the lights' side of the sheet's plane (or on it), so
+    the volume behind it changes no count and is not drawn (a floor under its
+    lights).  One reduction over the depth buffer per sheet."""
+    topo = topology(data)
+    sheets = [k for k, pl in enumerate(topo.part_plane or []) if pl is not None]
+    if not sheets:
+        return []
+    lights = [lights] if isinstance(lights, HardLight) else list(lights)
+    import importlib
+    R = importlib.import_module("raster.render")
+    valid, _, z = rasterize.resolve(zbuf)
+    o, d = R.sample_rays(data, target, c=c)
+    Rm = (c or data.camera.opaque())["R"]
+    cos_axis = d[0] * Rm[0][2] + d[1] * Rm[1][2] + d[2] * Rm[2][2]
+    p = o + d * dr.select(valid, z / cos_axis, 0.0)
+    from .shadow_map import scene_bounds
+    lo, hi = scene_bounds(data)
+    eps = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-30)
+    idle = []
+    for k in sheets:
+        n, off = topo.part_plane[k]
+        sides = [np.sign(np.dot(n, l.position) - off) if l.kind == "point" else np.sign(np.dot(n, l.direction))
+                 for l in lights]
+        if any(sd == 0 for sd in sides) or len(set(sides)) != 1:
+            continue
+        sd = float(sides[0])
+        dist = (p[0] * float(n[0]) + p[1] * float(n[1]) + p[2] * float(n[2]) - off) * sd
+        if not bool(dr.any(valid & (dist < -eps))[0]):
+            idle.append(k)
+    return idle
