@@ -102,3 +102,22 @@ def test_sphere_emitter_has_no_single_light_point():
             "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [8.0, 8.0, 8.0]}}}
     with pytest.raises(ReliefError, match="single light point"):
         raster.render(_scene(res=(24, 18), lamp=ball), shadows="volume-zfail", light_samples=4)
+
+
+def test_environment_light_casts_soft_shadows_like_mitsuba():
+    """A constant environment: each of its samples is a direction, i.e. a
+    directional light with its own (volume) hard shadow: ambient occlusion."""
+    sc = scene({"ground": GROUND,
+                "box": {"type": "cube", "to_world": T().translate([0, 0.6, 0]).rotate([0, 1, 0], 25).scale(0.5),
+                        "bsdf": diffuse((0.8, 0.4, 0.2))},
+                "env": {"type": "constant", "radiance": {"type": "rgb", "value": [1.0, 1.0, 1.0]}}},
+               sensor(origin=(0.5, 5.0, 4.5), target=(0, 0.3, 0), res=(64, 48), spp=4))
+    ref1 = np.array(mi.render(sc, spp=1024, seed=0))
+    ref2 = np.array(mi.render(sc, spp=1024, seed=1))
+    mean = ref1.mean()
+    noise = np.sqrt(np.mean((ref2 - ref1) ** 2)) / mean
+    ours = np.asarray(raster.render(sc, spp=16, shadows="volume-zfail", light_samples=128).color)
+    plain = np.asarray(raster.render(sc, spp=16, light_samples=128).color)
+    assert np.sqrt(np.mean((ours - ref1) ** 2)) / mean <= 1.25 * noise
+    assert abs(ours.mean() / mean - 1) < 1e-2
+    assert np.sqrt(np.mean((plain - ref1) ** 2)) / mean > 5 * noise
