@@ -52,6 +52,13 @@ lecture's two culled passes give the same counts, see the tests):
 
 A visible sample is in shadow where the stencil is not 0.  Counters wrap
 modulo 2^bits like GL's 8-bit stencil (``bits``, default 8).
+
+Batches: :func:`build` and :func:`mask` take a list of lights (all point or
+all directional) and give every light its own stencil buffer in one pass
+(soft shadows accumulate hundreds of light points this way).  Culling: a
+planar open part (a floor, a wall) whose volume holds no visible sample, all
+of them on the lights' side of its plane, is not drawn; the counts do not
+change.
 """
 from __future__ import annotations
 

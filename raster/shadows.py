@@ -21,6 +21,11 @@ shading pass draws the same ``light_samples`` points (directions) of the
 emitter for every pixel, and each of them casts a hard shadow.  The emitter's
 own shape never shadows its light.
 
+The lecture's three-pass stencil frame (render as if in shadow, build the
+mask per light, add the lit pass where the stencil is 0) is, in this deferred
+renderer, the shading pass with S_i = [stencil_i == 0]: the ambient term is
+the "as if in shadow" pass, and light i's term is added where its mask is 0.
+
 The shading pass asks for S through ``visibility(light, k, si, ds)``; the
 light point of sample ``k`` is read from ``ds`` (it is the same in every lane,
 which is checked).  Shadow volumes answer for the samples of the opaque depth
