@@ -490,13 +490,49 @@ def _hclip_plane(v0, v1, v2, tri, pl):
     return outs[0], outs[1], outs[2], otri
 
 
+def _cuts_near_rectangle(h, camera, target, c, near, finite):
+    """Does some triangle's intersection with the near plane cross the part of
+    it the sample grid sees (one sample of margin)?  Liang-Barsky on the
+    segment where each triangle meets the plane, in sample coordinates."""
+    d = [_hdist(near, v) for v in h]
+    pts, got = [], []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        cross = ((d[i] < 0) != (d[j] < 0)) & finite
+        t = d[i] / (d[i] - d[j])
+        q = [dr.fma(h[j][k] - h[i][k], t, h[i][k]) for k in range(4)]
+        # on the near plane z = near w: x / z = x / (near w)
+        inv = dr.rcp(q[2])
+        X = target.grid_w * (c["ax"] * q[0] * inv + c["cx"])
+        Y = target.grid_h * (c["ay"] * q[1] * inv + c["cy"])
+        pts.append((X, Y))
+        got.append(cross)
+    # the two crossing edges' points (a triangle crosses on two edges or none)
+    first = [dr.select(got[0], pts[0][k], pts[1][k]) for k in range(2)]
+    second = [dr.select(got[2], pts[2][k], pts[1][k]) for k in range(2)]
+    any_cross = got[0] | got[1] | got[2]
+    x0, y0 = first
+    dx, dy = second[0] - x0, second[1] - y0
+    lo_t, hi_t = mi.Float(0.0), mi.Float(1.0)
+    ok = any_cross & dr.isfinite(x0) & dr.isfinite(y0) & dr.isfinite(dx) & dr.isfinite(dy)
+    for pk, qk in ((-dx, x0 + 1.0), (dx, target.grid_w + 1.0 - x0),
+                   (-dy, y0 + 1.0), (dy, target.grid_h + 1.0 - y0)):
+        r = qk / pk
+        ok &= ~((pk == 0) & (qk < 0))
+        lo_t = dr.select(pk < 0, dr.maximum(lo_t, r), lo_t)
+        hi_t = dr.select(pk > 0, dr.minimum(hi_t, r), hi_t)
+    ok &= lo_t <= hi_t
+    # a non-finite intersection (a vertex exactly on the plane at infinity): be safe
+    unsure = any_cross & ~(dr.isfinite(x0) & dr.isfinite(y0) & dr.isfinite(dx) & dr.isfinite(dy))
+    return bool(dr.any(ok | unsure)[0])
+
+
 def _proxy(v, zq):
     """A finite camera-space point on the eye ray of homogeneous v (z > 0)."""
     s = zq / v[2]
     return mi.Point3f(v[0] * s, v[1] * s, dr.full(mi.Float, zq, dr.width(s)))
 
 
-def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None):
+def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None, info=None):
     """Fragments of the volume triangles (ids index ``vol``; depth from their
     true planes, +inf for back caps).  ``face_offsets``: UInt32 per scene face,
     the depth offsets (ULPs) of the depth pass, applied to the front caps so
@@ -514,16 +550,18 @@ def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None):
     if face_offsets is not None:
         cap = vol.kind == FRONT_CAP
         offsets = dr.select(cap, dr.gather(mi.UInt32, face_offsets, vol.face, cap), 0)
-    return rasterize_homogeneous(h, planes, camera, target, c, offsets)
+    return rasterize_homogeneous(h, planes, camera, target, c, offsets, info=info)
 
 
-def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None):
+def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, info=None):
     """Fragments of triangles with homogeneous camera-space corners ``h`` (three
     lists [x, y, z, w], w = 1 for points, 0 for directions), each with its depth
     plane ``planes`` (:func:`raster.rasterize.depth_planes`) and optional
     ``depth_offset`` (UInt32 ULPs); fragment ids index the input triangles.
     Clipped here against the near plane and the guard band (no far plane), so
-    the rasterizer's own clipper finds every triangle inside."""
+    the rasterizer's own clipper finds every triangle inside.  ``info`` (a
+    dict, optional) receives ``near_cut``: some triangle reaches behind the
+    near plane."""
     c = c or camera.opaque()
     n = dr.width(h[0][0])
     if n == 0:
@@ -546,6 +584,8 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None):
     inside_all &= finite
     straddle = ~inside_all & ~outside_any & finite
     dr.eval(inside_all, straddle)
+    if info is not None:
+        info["near_cut"] = _cuts_near_rectangle(h, camera, target, c, pls[0], finite)
     keep = dr.compress(inside_all)
     cut = dr.compress(straddle)
     zq = max(2.0 * camera.near, 1.0)
@@ -622,26 +662,64 @@ class Mask:
 
 
 def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_parts=(),
-         bits: int = 8, face_offsets=None) -> Mask:
+         bits: int = 8, face_offsets=None, shortcut: bool = True) -> Mask:
     """Step 2 of the lecture's three-pass frame: the stencil mask of each light
     (a HardLight or a list of them, one stencil buffer each) over the depth
     buffer ``zbuf`` (UInt64, from the depth pass on ``target``).
     ``exclude_parts``: parts that cast no shadow (an area light's own shape);
-    ``face_offsets``: see :func:`rasterize_volume`."""
+    ``face_offsets``: see :func:`rasterize_volume`; ``shortcut``: depth fail
+    may count the depth-passing fragments instead when they are fewer (same
+    stencil, see :func:`_zfail_by_complement`)."""
     state = states(method, bits)
     c = c or data.camera.opaque()
     N = 1 if isinstance(lights, HardLight) else len(lights)
     exclude_parts = tuple(exclude_parts) + tuple(idle_sheets(data, target, zbuf, lights, c))
     vol = build(data, lights, caps=(method == "zfail"), exclude_parts=exclude_parts)
-    frags = rasterize_volume(vol, data.camera, target, c, face_offsets)
+    info = {}
+    frags = rasterize_volume(vol, data.camera, target, c, face_offsets, info=info)
     size = target.size
     if N > 1 and len(frags):
         # one stencil (and a copy of the depth buffer) per light
         light = dr.gather(mi.UInt32, vol.light, frags.tri)
         frags = rasterize.Fragments(frags.sample + light * size, frags.tri, frags.depth, frags.front)
         zbuf = dr.gather(mi.UInt64, zbuf, dr.arange(mi.UInt32, size * N) % size)
+    if method == "zfail" and shortcut and len(frags) and not info.get("near_cut", True):
+        st = _zfail_by_complement(frags, zbuf, size, N, bits)
+        if st is not None:
+            return Mask(st, st != 0, len(frags))
     res = _stencil.draw(frags, state, zbuf, _stencil.clear(size * N))
     return Mask(res.stencil, res.stencil != 0, len(frags))
+
+
+def _zfail_by_complement(frags, zbuf, size, N, bits):
+    """Depth-fail counts from the depth-passing fragments, when those are fewer.
+
+    With no volume polygon reaching behind the near plane, every sample's ray
+    from the near plane to infinity crosses each closed volume surface a
+    whole number of times, and the signed sum over *all* its crossings (back
+    +1, front -1) is the number of volumes containing the near plane there,
+    the same for every sample.  Hence sum over failing = that constant - sum
+    over passing, exactly (in wrapping UInt32, then masked to ``bits``, as GL's
+    INCR_WRAP/DECR_WRAP give).  Returns None when the passing fragments are
+    not the fewer (the literal draw is then cheaper)."""
+    stored = rasterize.depth_of(zbuf, frags.sample)
+    passing = frags.depth < stored
+    dr.eval(passing)
+    n_pass = int(dr.count(passing)[0])
+    if 2 * n_pass >= len(frags):
+        return None
+    delta = dr.select(frags.front, mi.UInt32(0xFFFFFFFF), mi.UInt32(1))
+    # the constant: all crossings of each light's first sample
+    corner = (frags.sample % size) == 0
+    total = dr.zeros(mi.UInt32, N)
+    dr.scatter_reduce(dr.ReduceOp.Add, total, delta, frags.sample // size, corner)
+    count = dr.zeros(mi.UInt32, size * N)
+    dr.scatter_reduce(dr.ReduceOp.Add, count, delta, frags.sample, passing)
+    base = dr.gather(mi.UInt32, total, dr.arange(mi.UInt32, size * N) // size) if N > 1 else \
+        dr.gather(mi.UInt32, total, dr.zeros(mi.UInt32, size))
+    st = (base - count) & mi.UInt32((1 << bits) - 1 if bits < 32 else 0xFFFFFFFF)
+    dr.eval(st)
+    return st
 
 
 def idle_sheets(data, target, zbuf, lights, c=None):

@@ -224,3 +224,24 @@ def test_cli_shadows_and_stencil_layer(tmp_path):
     assert main(["raster", str(path), "-o", str(tmp_path / "m.exr"), "--shadows", "map", "--pcf", "3",
                  "--shadow-map-size", "256"]) == 0
     assert main(["raster", str(path), "-o", str(tmp_path / "x.exr"), "--pcf", "2", "--shadows", "map"]) == 2
+
+
+def test_depth_fail_shortcut_gives_the_literal_stencil(three_lights, open_meshes):
+    """Counting the depth-passing fragments (when fewer) must give exactly the
+    stencil of the literal depth-fail draw; near-plane cuts keep the literal one."""
+    inside = scene({"ground": {**GROUND, "to_world": T().rotate([1, 0, 0], -90).scale(6)},
+                    "box": {"type": "cube", "to_world": T().translate([0, 0.6, 0]).scale(0.5),
+                            "bsdf": diffuse((0.8, 0.4, 0.2))}},
+                   sensor(origin=(-2.5, 0.5, 0.3), target=(0, 0.6, 0), res=(160, 120), spp=1))
+    cases = [(three_lights, [sv.HardLight.point((1, 3, 1.5)), sv.HardLight.point((-2, 3, 1))]),
+             (open_meshes[0], [sv.HardLight.point((-1.2, 0.5, 0.1))]),
+             (inside, [sv.HardLight.point((3.0, 1.2, 0.2))])]
+    for sc, lights in cases:
+        data = raster.scene.load(sc)
+        target = Target(data.camera.width, data.camera.height, 1)
+        c = data.camera.opaque()
+        _, zbuf = _render.geometry_pass(data, target, c=c)
+        for ls in (lights[0], lights):
+            a = sv.mask(data, target, zbuf, ls, "zfail", c=c, shortcut=True).stencil
+            b = sv.mask(data, target, zbuf, ls, "zfail", c=c, shortcut=False).stencil
+            assert np.array_equal(np.asarray(a), np.asarray(b))
