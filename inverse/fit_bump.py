@@ -293,7 +293,11 @@ class Objective:
         self.scene, self.param = scene, param
         self.params = mi.traverse(scene) if params is None else params
         self.sensors = list(range(len(scene.sensors()))) if sensors is None else list(sensors)
-        self.backend, self.spp, self.raster_spp = backend, int(spp), int(raster_spp)
+        self.backend, self.raster_spp = backend, int(raster_spp)
+        # spp=0: the sampler's count now, fixed for the whole fit (mi.render(spp=N)
+        # sets a sampler's count for good, and load_dict shares identical samplers
+        # between sensors, so a render elsewhere could change it under the fit)
+        self.spp = [int(spp) or int(scene.sensors()[s].sampler().sample_count()) for s in self.sensors]
         self.seed, self.same_seed = int(seed), bool(same_seed)
         self.targets = [mi.TensorXf(np.asarray(t, np.float32)) for t in targets]
         self.shape = tuple(int(x) for x in self.params[param].shape)
@@ -339,7 +343,7 @@ class Objective:
                 sensor = self.scene.sensors()[s]
                 integrator = self.scene.integrator()
                 with dr.suspend_grad():
-                    img = integrator.render(self.scene, sensor, seed=seed, spp=self.spp,
+                    img = integrator.render(self.scene, sensor, seed=seed, spp=self.spp[k],
                                             develop=True, evaluate=True)
             res = dr.select(dr.isfinite(img), img - tgt, 0.0)
             lk = dr.mean(dr.square(res), axis=None) * (1.0 / n)
@@ -353,7 +357,7 @@ class Objective:
                 # d lk / d img of the squared error, then the integrator's adjoint pass
                 grad_img = res * (2.0 / (n * dr.width(res.array)))
                 integrator.render_backward(self.scene, self.params, grad_img, sensor, seed_grad,
-                                           self.spp)
+                                           self.spp[k])
         g = np.array(dr.grad(ht), dtype=np.float64).reshape(self.shape) if grad else None
         if grad:
             self._set(h, False)      # leave the scene detached from this iteration's graph
@@ -398,7 +402,8 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
                           stages λ·r/R; None: R/4 (16 for a 64² map); 0 turns it off
     ``sensors``           indices of the sensors the targets belong to (default: all, in order);
                           leave a view out here to hold it out of the fit
-    ``spp``               samples per pixel of each render (0: the sensor's sampler)
+    ``spp``               samples per pixel of each render (0: each sensor's sampler count when
+                          the fit starts)
     ``seed``              base of the per-iteration seeds
     ``init``              starting texture (default: the scene's current texture)
     ``backend``           ``"mitsuba"`` (``mi.render`` with the scene's integrator) or ``"raster"``

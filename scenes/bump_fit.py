@@ -67,13 +67,16 @@ def start_heights(height_res=64, amplitude=1e-3, seed=11) -> np.ndarray:
     return (amplitude * h).astype(np.float32)
 
 
-def _camera(azimuth, elevation, res, spp, distance=2.5, fov=30.0):
+def _camera(azimuth, elevation, res, spp, index, distance=2.5, fov=30.0):
     a, e = np.radians(azimuth), np.radians(elevation)
     origin = [distance * np.cos(e) * np.sin(a), distance * np.sin(e), distance * np.cos(e) * np.cos(a)]
     return {"type": "perspective", "fov": fov,
             "to_world": T().look_at(origin=origin, target=[0, 0, 0], up=[0, 1, 0]),
             "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}},
-            "sampler": {"type": "multijitter", "sample_count": spp}}
+            # a seed per camera keeps load_dict from merging the samplers into
+            # one object: mi.render(spp=N) sets the sample count of the sensor's
+            # sampler for good, and a shared one would change every camera's
+            "sampler": {"type": "multijitter", "sample_count": spp, "seed": int(index)}}
 
 
 def _point(azimuth, elevation, intensity, distance=4.0):
@@ -140,9 +143,9 @@ def bump_fit(res=128, height_res=64, heights="true", views=3, held_out=True, lig
         for k, (az, c) in enumerate(zip((30.0, 150.0, 270.0), np.eye(3))):
             d[f"light{k}"] = _point(az, 45.0, 30.0 * c)
     for i in range(views):
-        d[f"view{i}"] = _camera(360.0 * i / views, 60.0, res, spp)
+        d[f"view{i}"] = _camera(360.0 * i / views, 60.0, res, spp, i)
     if held_out:
-        d["held_out"] = _camera(180.0 / views, 45.0, res, spp)
+        d["held_out"] = _camera(180.0 / views, 45.0, res, spp, views)
     return d
 
 
