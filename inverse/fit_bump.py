@@ -23,6 +23,13 @@ held out of the fit, where 40 dB were possible). Three things fix it:
   uninterrupted one would. ``backend="raster"`` renders noise-free instead
   (``raster.render`` with a fixed stratified grid, direct lighting).
 
+Measured on ``scenes.bump_fit`` (128² images, 64² map, 3 views + 1 held
+out, two white point lights, 12 spp, 200 iterations, relief_bumpmap from a
+flat map): held-out PSNR 49.0 dB (re-rendering the true map: 50.3 dB; the
+start: 21.3 dB); plain Adam on the texels (levels=1, precondition=0, lr
+0.05): 32.9 dB; coarse to fine alone: 41.0 dB; the preconditioner alone:
+48.3 dB; the raster backend: 48.6 dB in 0.6x the time per iteration.
+
 The loss is the mean over the sensors of each image's mean squared error
 (non-finite pixels of a render are left out, so a NaN of a BSDF cannot derail
 the fit) plus ``smoothness`` times the mean squared difference of
