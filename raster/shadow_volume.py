@@ -74,6 +74,7 @@ from mitsuba_plugins import ReliefError
 from . import clip as _clip
 from . import rasterize
 from . import stencil as _stencil
+from .rasterize import Target
 
 METHODS = ("zpass", "zfail", "xor")
 # Side quads, front caps and back caps in the volume triangle list.
@@ -475,6 +476,8 @@ def _hclip_plane(v0, v1, v2, tri, pl):
     n = dr.width(count)
     total = int((dr.gather(mi.UInt32, off, n - 1) + dr.gather(mi.UInt32, count, n - 1))[0]) if n else 0
     outs = [[dr.zeros(mi.Float, total) for _ in range(4)] for _ in range(3)]
+    if total == 0:
+        return outs[0], outs[1], outs[2], dr.zeros(mi.UInt32, 0)
     otri = dr.zeros(mi.UInt32, total)
     m1 = count > 0
     for o, val in zip(outs, (a0, a1, a2)):
@@ -532,14 +535,21 @@ def _proxy(v, zq):
     return mi.Point3f(v[0] * s, v[1] * s, dr.full(mi.Float, zq, dr.width(s)))
 
 
-def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None, info=None):
+def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None, info=None, extra_planes=()):
     """Fragments of the volume triangles (ids index ``vol``; depth from their
     true planes, +inf for back caps).  ``face_offsets``: UInt32 per scene face,
     the depth offsets (ULPs) of the depth pass, applied to the front caps so
-    that they stay bit-identical to their faces."""
+    that they stay bit-identical to their faces; ``info``, ``extra_planes``:
+    see :func:`rasterize_homogeneous`."""
     c = c or camera.opaque()
     if len(vol) == 0:
         return rasterize._empty()
+    h, planes, offsets = _volume_inputs(vol, camera, target, c, face_offsets)
+    return rasterize_homogeneous(h, planes, camera, target, c, offsets, info=info, extra_planes=extra_planes)
+
+
+def _volume_inputs(vol, camera, target, c, face_offsets=None):
+    """Homogeneous camera-space corners, depth planes and depth offsets of ``vol``."""
     h = [list(_to_camera_h(camera, p, w, c)) for p, w in ((vol.p0, vol.w0), (vol.p1, vol.w1), (vol.p2, vol.w2))]
     # depth planes from the true (finite) planes; back caps at infinity
     pc = [camera.to_camera(q, c) for q in vol.plane]
@@ -550,10 +560,10 @@ def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None, inf
     if face_offsets is not None:
         cap = vol.kind == FRONT_CAP
         offsets = dr.select(cap, dr.gather(mi.UInt32, face_offsets, vol.face, cap), 0)
-    return rasterize_homogeneous(h, planes, camera, target, c, offsets, info=info)
+    return h, planes, offsets
 
 
-def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, info=None):
+def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, info=None, extra_planes=()):
     """Fragments of triangles with homogeneous camera-space corners ``h`` (three
     lists [x, y, z, w], w = 1 for points, 0 for directions), each with its depth
     plane ``planes`` (:func:`raster.rasterize.depth_planes`) and optional
@@ -561,7 +571,7 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     Clipped here against the near plane and the guard band (no far plane), so
     the rasterizer's own clipper finds every triangle inside.  ``info`` (a
     dict, optional) receives ``near_cut``: some triangle reaches behind the
-    near plane."""
+    near plane; ``extra_planes``: more (a, b, c, d) half spaces to clip against."""
     c = c or camera.opaque()
     n = dr.width(h[0][0])
     if n == 0:
@@ -570,7 +580,7 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     pa, pb, pe = planes
     dr.eval(pa, pb, pe)
     # only triangles straddling a plane go through the clipper
-    pls = _clip_planes(camera, target, c)
+    pls = _clip_planes(camera, target, c) + list(extra_planes)
     inside_all = mi.Bool(True)
     outside_any = mi.Bool(False)
     for pl in pls:
@@ -667,56 +677,93 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
     (a HardLight or a list of them, one stencil buffer each) over the depth
     buffer ``zbuf`` (UInt64, from the depth pass on ``target``).
     ``exclude_parts``: parts that cast no shadow (an area light's own shape);
-    ``face_offsets``: see :func:`rasterize_volume`; ``shortcut``: depth fail
-    may count the depth-passing fragments instead when they are fewer (same
-    stencil, see :func:`_zfail_by_complement`)."""
+    ``face_offsets``: see :func:`rasterize_volume`.
+
+    The stencil equals GL's at every visible sample (where nothing is visible
+    it is left unspecified).  With ``shortcut`` (default) the work is cut
+    without changing those values: volume polygons are clipped at the depth of
+    the farthest visible sample (a depth bound: beyond it they pass nowhere
+    that is visible), and depth fail counts the depth-passing fragments
+    instead of the failing ones (:func:`_zfail_by_complement`) unless a volume
+    cuts the visible part of the near plane; ``shortcut=False`` draws the
+    lecture's passes literally."""
     state = states(method, bits)
     c = c or data.camera.opaque()
+    cam = data.camera
     N = 1 if isinstance(lights, HardLight) else len(lights)
+    size = target.size
+    valid, _, z = rasterize.resolve(zbuf)
+    zmax = float(dr.max(dr.select(valid, z, 0.0))[0])
+    if not zmax > 0:
+        st = _stencil.clear(size * N)
+        return Mask(st, st != 0, 0)
     exclude_parts = tuple(exclude_parts) + tuple(idle_sheets(data, target, zbuf, lights, c))
     vol = build(data, lights, caps=(method == "zfail"), exclude_parts=exclude_parts)
-    info = {}
-    frags = rasterize_volume(vol, data.camera, target, c, face_offsets, info=info)
-    size = target.size
+    if len(vol) == 0:
+        st = _stencil.clear(size * N)
+        return Mask(st, st != 0, 0)
+    h, planes, offsets = _volume_inputs(vol, cam, target, c, face_offsets)
+    bound = [(0.0, 0.0, -1.0, dr.opaque(mi.Float, zmax * (1.0 + 1e-5)))]
+    complement = False
+    if not shortcut:
+        extra = []
+    elif method == "zfail":
+        finite = mi.Bool(True)
+        for v in h:
+            for x in v:
+                finite &= dr.isfinite(x)
+        complement = not _cuts_near_rectangle(h, cam, target, c, _clip_planes(cam, target, c)[0], finite)
+        extra = bound if complement else []
+    else:
+        extra = bound
+    frags = rasterize_homogeneous(h, planes, cam, target, c, offsets, extra_planes=extra)
     if N > 1 and len(frags):
         # one stencil (and a copy of the depth buffer) per light
         light = dr.gather(mi.UInt32, vol.light, frags.tri)
         frags = rasterize.Fragments(frags.sample + light * size, frags.tri, frags.depth, frags.front)
         zbuf = dr.gather(mi.UInt64, zbuf, dr.arange(mi.UInt32, size * N) % size)
-    if method == "zfail" and shortcut and len(frags) and not info.get("near_cut", True):
-        st = _zfail_by_complement(frags, zbuf, size, N, bits)
-        if st is not None:
-            return Mask(st, st != 0, len(frags))
+    if complement:
+        st = _zfail_by_complement(frags, zbuf, _corner_crossings(vol, cam, target, N, face_offsets), size, N, bits)
+        return Mask(st, st != 0, len(frags))
     res = _stencil.draw(frags, state, zbuf, _stencil.clear(size * N))
     return Mask(res.stencil, res.stencil != 0, len(frags))
 
 
-def _zfail_by_complement(frags, zbuf, size, N, bits):
-    """Depth-fail counts from the depth-passing fragments, when those are fewer.
-
-    With no volume polygon reaching behind the near plane, every sample's ray
-    from the near plane to infinity crosses each closed volume surface a
-    whole number of times, and the signed sum over *all* its crossings (back
-    +1, front -1) is the number of volumes containing the near plane there,
-    the same for every sample.  Hence sum over failing = that constant - sum
-    over passing, exactly (in wrapping UInt32, then masked to ``bits``, as GL's
-    INCR_WRAP/DECR_WRAP give).  Returns None when the passing fragments are
-    not the fewer (the literal draw is then cheaper)."""
-    stored = rasterize.depth_of(zbuf, frags.sample)
-    passing = frags.depth < stored
-    dr.eval(passing)
-    n_pass = int(dr.count(passing)[0])
-    if 2 * n_pass >= len(frags):
-        return None
-    delta = dr.select(frags.front, mi.UInt32(0xFFFFFFFF), mi.UInt32(1))
-    # the constant: all crossings of each light's first sample
-    corner = (frags.sample % size) == 0
+def _corner_crossings(vol, camera, target, N, face_offsets=None):
+    """Per light, the signed count (back +1, front -1) of *all* volume polygons
+    covering sample 0 of ``target``: one more rasterization, on a 1 x 1 grid
+    that is exactly that sample (same camera, scaled)."""
+    Wg, Hg = target.grid_w, target.grid_h
+    one = replace(camera, width=1, height=1, ax=camera.ax * Wg, cx=camera.cx * Wg,
+                  ay=camera.ay * Hg, cy=camera.cy * Hg)
+    t1 = Target(1, 1, 1)
+    f = rasterize_volume(vol, one, t1, one.opaque(), face_offsets)
     total = dr.zeros(mi.UInt32, N)
-    dr.scatter_reduce(dr.ReduceOp.Add, total, delta, frags.sample // size, corner)
+    if len(f):
+        delta = dr.select(f.front, mi.UInt32(0xFFFFFFFF), mi.UInt32(1))
+        dr.scatter_reduce(dr.ReduceOp.Add, total, delta, dr.gather(mi.UInt32, vol.light, f.tri))
+    return total
+
+
+def _zfail_by_complement(frags, zbuf, total, size, N, bits):
+    """Depth-fail counts from the depth-passing fragments.
+
+    With no volume polygon cutting the visible part of the near plane, every
+    sample's ray from the near plane to infinity crosses each closed volume
+    surface a whole number of times, and the signed sum over *all* its
+    crossings (back +1, front -1) is the number of volumes containing the near
+    plane there, the same for every sample (``total``, per light, from
+    :func:`_corner_crossings`).  Hence sum over failing = total - sum over
+    passing, exactly (in wrapping UInt32, then masked to ``bits``, as GL's
+    INCR_WRAP / DECR_WRAP give).  Passing fragments lie in front of the
+    farthest visible sample, so the fragments behind it need not be drawn."""
     count = dr.zeros(mi.UInt32, size * N)
-    dr.scatter_reduce(dr.ReduceOp.Add, count, delta, frags.sample, passing)
-    base = dr.gather(mi.UInt32, total, dr.arange(mi.UInt32, size * N) // size) if N > 1 else \
-        dr.gather(mi.UInt32, total, dr.zeros(mi.UInt32, size))
+    if len(frags):
+        stored = rasterize.depth_of(zbuf, frags.sample)
+        passing = frags.depth < stored
+        delta = dr.select(frags.front, mi.UInt32(0xFFFFFFFF), mi.UInt32(1))
+        dr.scatter_reduce(dr.ReduceOp.Add, count, delta, frags.sample, passing)
+    base = dr.gather(mi.UInt32, total, dr.arange(mi.UInt32, size * N) // size)
     st = (base - count) & mi.UInt32((1 << bits) - 1 if bits < 32 else 0xFFFFFFFF)
     dr.eval(st)
     return st

@@ -226,9 +226,10 @@ def test_cli_shadows_and_stencil_layer(tmp_path):
     assert main(["raster", str(path), "-o", str(tmp_path / "x.exr"), "--pcf", "2", "--shadows", "map"]) == 2
 
 
-def test_depth_fail_shortcut_gives_the_literal_stencil(three_lights, open_meshes):
-    """Counting the depth-passing fragments (when fewer) must give exactly the
-    stencil of the literal depth-fail draw; near-plane cuts keep the literal one."""
+def test_shortcuts_give_the_literal_stencil(three_lights, open_meshes):
+    """The depth bound and depth fail by complement must give exactly the
+    stencil of the lecture's literal draws at every visible sample (camera
+    inside a volume included), for one light and a batch."""
     inside = scene({"ground": {**GROUND, "to_world": T().rotate([1, 0, 0], -90).scale(6)},
                     "box": {"type": "cube", "to_world": T().translate([0, 0.6, 0]).scale(0.5),
                             "bsdf": diffuse((0.8, 0.4, 0.2))}},
@@ -241,7 +242,11 @@ def test_depth_fail_shortcut_gives_the_literal_stencil(three_lights, open_meshes
         target = Target(data.camera.width, data.camera.height, 1)
         c = data.camera.opaque()
         _, zbuf = _render.geometry_pass(data, target, c=c)
+        seen = np.asarray(zbuf != rasterize.EMPTY)
         for ls in (lights[0], lights):
-            a = sv.mask(data, target, zbuf, ls, "zfail", c=c, shortcut=True).stencil
-            b = sv.mask(data, target, zbuf, ls, "zfail", c=c, shortcut=False).stencil
-            assert np.array_equal(np.asarray(a), np.asarray(b))
+            for method in sv.METHODS:
+                a = np.asarray(sv.mask(data, target, zbuf, ls, method, c=c, shortcut=True).stencil)
+                b = np.asarray(sv.mask(data, target, zbuf, ls, method, c=c, shortcut=False).stencil)
+                n = 1 if isinstance(ls, sv.HardLight) else len(ls)
+                mask = np.tile(seen, n)
+                assert np.array_equal(a[mask], b[mask]), (method, (a[mask] != b[mask]).sum())
