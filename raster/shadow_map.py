@@ -205,8 +205,14 @@ def _render_view(v, keep, camera, res, back_faces, ortho=None):
             active = dr.gather(mi.Bool, keep, frags.tri)
         if back_faces:
             active = ~frags.front if active is None else active & ~frags.front
-    zbuf = rasterize.depth_test(frags, rasterize.clear_depth(target), active=active)
-    _, _, z = rasterize.resolve(zbuf)
+    # depth only: an atomic min of the float bits (positive floats order like
+    # their bits), no triangle ids as the visibility buffer needs
+    zb = dr.full(mi.UInt32, 0x7F800000, target.size)          # +inf
+    if len(frags):
+        ok = (frags.depth > 0) & dr.isfinite(frags.depth)
+        ok = ok if active is None else ok & active
+        dr.scatter_reduce(dr.ReduceOp.Min, zb, dr.reinterpret_array(mi.UInt32, frags.depth), frags.sample, ok)
+    z = dr.reinterpret_array(mi.Float, zb)
     if ortho is not None:
         z = dr.select(dr.isfinite(z), float(ortho[2]) - dr.rcp(z), dr.inf)
     return z

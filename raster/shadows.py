@@ -126,6 +126,9 @@ class ShadowPass:
         i = self._first_valid()
         if i < 0:
             return None
+        known = _delta_light(light)
+        if known is not None:
+            return known
         directional = light.kind in ("directional", "infinite")
         src = ds.d if directional else ds.p
         v = np.array(dr.gather(mi.Point3f, mi.Point3f(src), mi.UInt32(i)), dtype=np.float64).reshape(3)
@@ -220,6 +223,25 @@ class ShadowPass:
         rep = dr.arange(mi.UInt32, t.width * t.height) * t.spp + (n // 2) * n + n // 2
         s = self.stencil if self.stencil is not None else dr.zeros(mi.UInt32, t.size)
         return mi.TensorXu(dr.gather(mi.UInt32, s, rep), shape=(t.height, t.width))
+
+
+def _delta_light(light):
+    """(kind, vector) of a point, spot or directional emitter from its own
+    parameters (no shading-pass arrays to evaluate), else None."""
+    e = light.emitter
+    name = e.class_name()
+    if name not in ("PointLight", "SpotLight", "DirectionalEmitter"):
+        return None
+    params = mi.traverse(e)
+    if name == "PointLight" and "position" in params:
+        return "point", np.array(params["position"], dtype=np.float64).reshape(3)
+    if "to_world" not in params:
+        return None
+    M = np.array(params["to_world"].matrix, dtype=np.float64).reshape(4, 4)
+    if name == "DirectionalEmitter":
+        d = M[:3, :3] @ np.array([0.0, 0.0, 1.0])          # the direction the light travels
+        return "directional", -d / np.linalg.norm(d)
+    return "point", M[:3, 3].copy()
 
 
 def _same(a, b):
