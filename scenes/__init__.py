@@ -15,6 +15,7 @@ _BUILDERS = {
     "light_map": "scenes.mapping:light_map",
     "bump_fit": "scenes.bump_fit:bump_fit",
     "glass": "scenes.glass:scene",
+    "shadows": "scenes.shadows:scene",
 }
 
 
