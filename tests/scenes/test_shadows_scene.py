@@ -18,8 +18,9 @@ def test_shadow_scene_hard_shadows_match_ray_tests():
     sc = mi.load_dict(scenes.build("shadows", res=(160, 120), light="all"))
     f = raster.render(sc, shadows="volume-zfail")
     sun = -np.array([-0.3, -1.0, -0.5])
-    res = disagreement(f, sc, [("point", (1.5, 3.0, 2.0)), ("directional", tuple(sun / np.linalg.norm(sun))),
-                               ("point", (-2.5, 3.0, 1.5))])
+    assert [e.id() for e in sc.emitters()] == ["bulb", "spot", "sun"]       # Frame.lit's order
+    res = disagreement(f, sc, [("point", (1.5, 3.0, 2.0)), ("point", (-2.5, 3.0, 1.5)),
+                               ("directional", tuple(sun / np.linalg.norm(sun)))])
     for frac, facing, shadowed in res:
         assert shadowed > 50 and frac <= 1e-4
 
