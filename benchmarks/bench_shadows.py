@@ -10,9 +10,12 @@ Rows:
 
 * ``volume <m> mask``: depth pass + stencil mask of one light (m = zpass,
   zfail).  Ours: raster.render.geometry_pass + raster.shadow_volume.mask,
-  which finds the silhouette and builds the volume every call; GL:
-  ``Renderer.stencil`` with the same volume prebuilt once on the CPU (ours
-  builds it, GL does not, in its favour).
+  which finds the silhouette and builds the volume every call, culls
+  sheets whose volume holds no visible sample, clips the volume at the
+  farthest visible depth and counts depth fail from its depth-passing
+  fragments (the same stencil at every visible sample as the literal passes);
+  GL: ``Renderer.stencil`` with the same volume prebuilt once on the CPU
+  (ours builds it, GL does not, in its favour), literal passes.
 * ``volume frame``: the lecture's three-pass frame with depth fail (render
   as if in shadow, mask, add the lit pass where the stencil is 0).  Ours:
   ``raster.render(shadows='volume-zfail')`` (G-buffer, Mitsuba-evaluated
