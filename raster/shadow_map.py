@@ -262,7 +262,7 @@ def build(data, light: Light, settings: Settings | None = None, *, exclude_parts
             L = mi.Point3f(*[float(x) for x in light.position])
             face, _, _ = reflection.cube_face(points - L)
             hist = dr.zeros(mi.UInt32, 6)
-            dr.scatter_reduce(dr.ReduceOp.Add, hist, mi.UInt32(1), mi.UInt32(face), active)
+            dr.scatter_reduce(dr.ReduceOp.Add, hist, mi.UInt32(1), mi.UInt32(face), True if active is None else active)
             need = [int(x) > 0 for x in np.array(hist)]
         half_tan = _border_tan(res, border)
         axes = [(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)]

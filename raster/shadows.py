@@ -13,6 +13,10 @@ per light (and per light sample), for :func:`raster.render.render`.
 ``volume-xor``    exclusive or (parity)
 ================= ==============================================================
 
+Transparent layers (shaded by other passes) get S from shadow maps of delta
+lights; under shadow volumes, and from area or environment emitters, they
+count as lit.
+
 Lights: point, spot and directional lights give hard shadows (a spot's map is
 a perspective view of its cone, a point light's a cube map, a directional
 light's an orthographic view of the scene bounds).  Area and environment
@@ -28,9 +32,7 @@ the "as if in shadow" pass, and light i's term is added where its mask is 0.
 
 The shading pass asks for S through ``visibility(light, k, si, ds)``; the
 light point of sample ``k`` is read from ``ds`` (it is the same in every lane,
-which is checked).  Shadow volumes answer for the samples of the opaque depth
-buffer (transparent layers shaded by other passes count as lit); shadow maps
-answer for any point.
+which is checked).
 """
 from __future__ import annotations
 
@@ -150,8 +152,14 @@ class ShadowPass:
         if self.shadows == "none":
             return mi.Float(1.0)
         opaque = _same(si.p, self.gb.p)
-        active = self.gb.valid & (ds.pdf > 0) if opaque else (ds.pdf > 0)
-        hl = self.hard_light(light, k, ds, active if opaque else self.gb.valid)
+        if opaque:
+            hl = self.hard_light(light, k, ds, self.gb.valid & (ds.pdf > 0))
+        else:
+            # other passes (transparent layers): delta lights through maps;
+            # their area/environment samples are not the frame's light points
+            hl = _delta_light(light) if self.shadows == "map" else None
+            if hl is None:
+                return dr.full(mi.Float, 1.0, dr.width(si.p[0]))
         if hl is None:
             return mi.Float(1.0)
         kind, v = hl

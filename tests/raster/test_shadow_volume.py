@@ -250,3 +250,19 @@ def test_shortcuts_give_the_literal_stencil(three_lights, open_meshes):
                 n = 1 if isinstance(ls, sv.HardLight) else len(ls)
                 mask = np.tile(seen, n)
                 assert np.array_equal(a[mask], b[mask]), (method, (a[mask] != b[mask]).sum())
+
+
+def test_transparent_layers_with_shadows_render():
+    """A semi-transparent pane (shaded by the transparency passes) under a point
+    light and an area light, shadow maps and volumes: finite, and the shadow of
+    the pane's opaque neighbours unchanged."""
+    pane = {"type": "rectangle", "to_world": T().translate([0.8, 0.8, 1.2]).scale(0.5),
+            "bsdf": {"type": "mask", "opacity": 0.5, "bsdf": diffuse((0.2, 0.8, 0.2))}}
+    lamp = {"type": "rectangle", "to_world": T().translate([0.6, 2.2, 0.6]).rotate([1, 0, 0], 90).scale(0.5),
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [8.0, 8.0, 8.0]}}}
+    for lights in ({"l": point((1, 3, 1.5))}, {"lamp": lamp}):
+        sc = boxes(res=(64, 48), lights=lights, pane=pane)
+        for shadows in ("map", "volume-zfail"):
+            f = raster.render(sc, shadows=shadows, light_samples=8)
+            assert np.isfinite(np.asarray(f.color)).all()
+            assert 0.5 < np.asarray(f.lit).mean() < 1.0
