@@ -172,7 +172,7 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
            phong: "_shading.Phong | None" = None, xtoon: "_shading.XToon | None" = None,
            visibility=None, texture_filter: str = "mitsuba", priority: dict | None = None,
            sphere_segments: int = _scene.DEFAULT_SPHERE_SEGMENTS,
-           disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = 16,
+           disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = _scene.DEFAULT_LIGHT_SAMPLES,
            transparency: str | None = "exact", layers: int = 8,
            shadows: str = "none", shadow_map=None, reflections: str | None = "env",
            cubemap_size: int = 64, cubemaps: dict | None = None,
@@ -198,7 +198,7 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     ``visibility``      S_i: ``visibility(light, k, si, ds) -> mi.Float`` or None (all lit)
     ``sphere_segments`` tessellation of spheres (default 64 around, 32 rings)
     ``disk_segments``   triangles per disk (default 64)
-    ``light_samples``   fixed samples per area/environment emitter (default 16)
+    ``light_samples``   fixed samples per area/environment emitter (default 64)
     ``shadows``         'none', 'map', 'volume-zpass', 'volume-zfail', 'volume-xor': S_i per
                         light (raster.shadows); area/environment emitters get soft
                         shadows, ``light_samples`` hard shadows accumulated

@@ -56,6 +56,7 @@ MESH, SPHERE, DISK = 0, 1, 2
 
 DEFAULT_SPHERE_SEGMENTS = 64
 DEFAULT_DISK_SEGMENTS = 64
+DEFAULT_LIGHT_SAMPLES = 64     # hard shadows accumulated per area/environment emitter (issue 4)
 
 
 @dataclass
@@ -426,14 +427,14 @@ def _light_kind(emitter) -> str:
 
 
 def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
-         disk_segments: int = DEFAULT_DISK_SEGMENTS, light_samples: int = 16) -> SceneData:
+         disk_segments: int = DEFAULT_DISK_SEGMENTS, light_samples: int = DEFAULT_LIGHT_SAMPLES) -> SceneData:
     """Read ``scene`` (an ``mi.Scene``) into :class:`SceneData`.
 
     ==================== ===============================================================
     ``sensor``           index into ``scene.sensors()`` or an ``mi.Sensor``
     ``sphere_segments``  segments around a sphere (rings: half as many); default 64
     ``disk_segments``    triangles of a disk's fan; default 64
-    ``light_samples``    fixed samples per area/environment emitter; default 16
+    ``light_samples``    fixed samples per area/environment emitter; default 64
     ==================== ===============================================================
     """
     if not isinstance(scene, mi.Scene):

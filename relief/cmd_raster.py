@@ -44,8 +44,8 @@ def _add_shadow_args(p):
                    choices=("none", "map", "volume-zpass", "volume-zfail", "volume-xor"),
                    help="shadows: shadow maps or stencil shadow volumes (depth pass, depth fail, XOR); "
                         "area emitters get soft shadows (default none)")
-    p.add_argument("--light-samples", type=int, default=16,
-                   help="samples (hard shadows) per area/environment emitter (default 16)")
+    p.add_argument("--light-samples", type=int, default=64,
+                   help="samples (hard shadows) per area/environment emitter (default 64)")
     p.add_argument("--shadow-map-size", type=int, default=1024, help="shadow map texels per side (default 1024)")
     p.add_argument("--shadow-bias", type=float, default=None,
                    help="constant shadow-map depth bias, world units (default 1e-4 x scene radius)")
