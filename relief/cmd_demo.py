@@ -16,15 +16,36 @@ def add_parser(sub):
 
 
 def _panels(scene, path_spp):
-    """(file stem, label, render function) of each panel, in order."""
+    """(file stem, label, render function) of each panel, in order: the default
+    scene by both renderers, then the lecture's shadow and mirror techniques
+    on the ``shadows`` scene, then its soft shadows."""
+    import mitsuba as mi
     import numpy as np
     import raster
+    import scenes
+    from raster import mirror
     from relief.cmd_render import render_with_progress
+    res = scene.sensors()[0].film().crop_size()
+    shadows = mi.load_dict(scenes.build("shadows", res=tuple(res)))
+    soft = mi.load_dict(scenes.build("shadows", res=tuple(res), light="area"))
+    color = lambda frame: np.asarray(frame.color)
     return [
         ("demo_path", "Mitsuba path tracer + relief plugins",
          lambda: render_with_progress(scene, path_spp, desc="path tracing")),
-        ("demo_raster", "relief raster (Dr.Jit), BSDF shading",
-         lambda: np.asarray(raster.render(scene, spp=4, shading="bsdf").color)),
+        ("demo_raster", "relief raster (Dr.Jit): BSDF shading, env reflection/refraction",
+         lambda: color(raster.render(scene, spp=4, shading="bsdf"))),
+        ("demo_volume_zfail", "stencil shadow volumes, depth fail",
+         lambda: color(raster.render(shadows, spp=4, shadows="volume-zfail"))),
+        ("demo_shadow_map", "shadow map 1024^2, PCF",
+         lambda: color(raster.render(shadows, spp=4, shadows="map"))),
+        ("demo_mirror_naive", "planar mirror, naive (reflection leaks)",
+         lambda: color(mirror.render(shadows, "mirror", method="naive", spp=4, shadows="map"))),
+        ("demo_mirror_stencil", "planar mirror, stencil (4 steps)",
+         lambda: color(mirror.render(shadows, "mirror", method="stencil", spp=4, shadows="map"))),
+        ("demo_soft", "soft shadows: 64 accumulated hard shadows",
+         lambda: color(raster.render(soft, spp=4, shadows="map"))),
+        ("demo_soft_path", "Mitsuba path tracer, same area light",
+         lambda: render_with_progress(soft, 64, desc="path tracing")),
     ]
 
 
