@@ -271,6 +271,9 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
         if data.parts else dr.full(mi.Int32, -1, W * H)
     if not mi.is_rgb:
         color = mi.Color3f(color[0], color[0], color[0])
+    # One kernel for the whole frame: the flattening scatters below (colour,
+    # normal, uv) run first and alone; depth and shape_index then recomputed the G-buffer.
+    dr.schedule(depth, shape_index)
     return Frame(
         color=mi.TensorXf(dr.ravel(mi.Color3f(color)), shape=(H, W, 3)),
         depth=mi.TensorXf(depth, shape=(H, W)),
