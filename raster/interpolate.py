@@ -93,6 +93,47 @@ def _xform_normal(Minv, v):
     return mi.Vector3f(*[Minv[0][i] * v[0] + Minv[1][i] * v[1] + Minv[2][i] * v[2] for i in range(3)])
 
 
+# Per-triangle table for the G-buffer (_triangle_table): _ROWS packets of 4 floats,
+# (p0, part bits), (p1 - p0, flag bits), (p2 - p0, 0), the three vertex normals.
+_ROWS = 6
+_SMOOTH, _FLIP, _HAS_UV, _KIND_SHIFT = 1, 2, 4, 8
+
+
+def _triangle_table(data):
+    """(flat Float table, whether any part has uv), cached on ``data`` while its
+    arrays stay the same; None (gather per vertex) when they carry gradients."""
+    P, N = data.positions, data.normals
+    if dr.grad_enabled(P) or dr.grad_enabled(N):
+        return None
+    src = (P.x, P.y, P.z, N.x, N.y, N.z, *data.faces, data.face_part, data.part_smooth,
+           data.part_flip, data.part_has_uv, data.part_kind)
+    key = tuple(a.index for a in src)
+    cached = getattr(data, "_triangle_table_cache", None)
+    if cached is not None and cached[0] == key:
+        return cached[2]
+    f0, f1, f2 = data.faces
+    T = dr.width(f0)
+    part = data.face_part
+    p0, p1, p2 = (dr.gather(mi.Point3f, P, f) for f in (f0, f1, f2))
+    flags = dr.select(dr.gather(mi.Bool, data.part_smooth, part), _SMOOTH, 0) | \
+        dr.select(dr.gather(mi.Bool, data.part_flip, part), _FLIP, 0) | \
+        dr.select(dr.gather(mi.Bool, data.part_has_uv, part), _HAS_UV, 0) | \
+        (dr.gather(mi.UInt32, data.part_kind, part) << _KIND_SHIFT)
+    flags = mi.UInt32(flags)
+    bits = lambda u: dr.reinterpret_array(mi.Float, u)
+    rows = [(p0, bits(part)), (p1 - p0, bits(flags)), (p2 - p0, mi.Float(0))] + \
+        [(dr.gather(mi.Vector3f, N, f), mi.Float(0)) for f in (f0, f1, f2)]
+    flat = dr.zeros(mi.Float, T * _ROWS * 4)
+    base = dr.arange(mi.UInt32, T) * (_ROWS * 4)
+    for k, (v, w) in enumerate(rows):
+        for j, comp in enumerate((v[0], v[1], v[2], w)):
+            dr.scatter(flat, comp, base + (4 * k + j))
+    dr.eval(flat)
+    table = (flat, bool(dr.any(data.part_has_uv)) if len(data.parts) else False)
+    data._triangle_table_cache = (key, src, table)
+    return table
+
+
 def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuffer:
     """Attributes of triangle ``tri`` (UInt32 per sample, ``valid`` mask) along
     rays (``o``, unit ``d``).  ``differentials``: (ddx, ddy), offsets such that
@@ -107,12 +148,39 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuf
     i0 = dr.gather(mi.UInt32, data.faces[0], tri, valid)
     i1 = dr.gather(mi.UInt32, data.faces[1], tri, valid)
     i2 = dr.gather(mi.UInt32, data.faces[2], tri, valid)
-    part = dr.gather(mi.UInt32, data.face_part, tri, valid)
-    P = data.positions
-    p0 = dr.gather(mi.Point3f, P, i0, valid)
-    p1 = dr.gather(mi.Point3f, P, i1, valid)
-    p2 = dr.gather(mi.Point3f, P, i2, valid)
-    e1, e2 = p1 - p0, p2 - p0
+    table = _triangle_table(data)
+    if table is None:
+        part = dr.gather(mi.UInt32, data.face_part, tri, valid)
+        P = data.positions
+        p0 = dr.gather(mi.Point3f, P, i0, valid)
+        p1 = dr.gather(mi.Point3f, P, i1, valid)
+        p2 = dr.gather(mi.Point3f, P, i2, valid)
+        e1, e2 = p1 - p0, p2 - p0
+        flip = dr.gather(mi.Bool, data.part_flip, part, valid)
+        smooth = dr.gather(mi.Bool, data.part_smooth, part, valid)
+        kind = dr.gather(mi.UInt32, data.part_kind, part, valid)
+        N = data.normals
+        n0 = dr.gather(mi.Vector3f, N, i0, valid & smooth)
+        n1 = dr.gather(mi.Vector3f, N, i1, valid & smooth)
+        n2 = dr.gather(mi.Vector3f, N, i2, valid & smooth)
+        has_uv = valid & dr.gather(mi.Bool, data.part_has_uv, part, valid)
+        any_uv = True
+    else:
+        flat, any_uv = table
+        # Packet gathers of 4 contiguous floats per triangle (one load each
+        # instead of 3 + 1 gathers): a lane masked off reads zeros, as before.
+        rows = [dr.gather(mi.Vector4f, flat, tri * _ROWS + k, valid) for k in range(3)]
+        part = dr.reinterpret_array(mi.UInt32, rows[0].w)
+        flags = dr.reinterpret_array(mi.UInt32, rows[1].w)
+        p0 = mi.Point3f(rows[0].x, rows[0].y, rows[0].z)
+        e1 = mi.Vector3f(rows[1].x, rows[1].y, rows[1].z)
+        e2 = mi.Vector3f(rows[2].x, rows[2].y, rows[2].z)
+        flip = (flags & _FLIP) != 0
+        smooth = (flags & _SMOOTH) != 0
+        has_uv = (flags & _HAS_UV) != 0
+        kind = flags >> _KIND_SHIFT
+        n0, n1, n2 = [mi.Vector3f(r.x, r.y, r.z) for r in
+                      (dr.gather(mi.Vector4f, flat, tri * _ROWS + k, valid & smooth) for k in range(3, 6))]
     # Moller-Trumbore: barycentrics and distance of the ray/plane hit
     pv = dr.cross(d, e2)
     det = dr.dot(e1, pv)
@@ -129,22 +197,17 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuf
         t = dr.select(ok, t, fallback_t)
     b0 = 1.0 - b1 - b2
 
-    flip = dr.gather(mi.Bool, data.part_flip, part, valid)
-    smooth = dr.gather(mi.Bool, data.part_smooth, part, valid)
-    kind = dr.gather(mi.UInt32, data.part_kind, part, valid)
-    up = mi.Vector3f(0, 0, 1)
     ng = _safe_normalize(dr.cross(e1, e2), -d)
-    N = data.normals
-    ns = b0 * dr.gather(mi.Vector3f, N, i0, valid & smooth) + \
-        b1 * dr.gather(mi.Vector3f, N, i1, valid & smooth) + \
-        b2 * dr.gather(mi.Vector3f, N, i2, valid & smooth)
+    ns = b0 * n0 + b1 * n1 + b2 * n2
     ns = dr.select(smooth, _safe_normalize(ns, ng), ng)
     UV = data.uvs
     # Masked gathers: parts without uv (and analytic parts, refined below) read nothing.
-    has_uv = valid & dr.gather(mi.Bool, data.part_has_uv, part, valid)
-    uv0 = dr.gather(mi.Point2f, UV, i0, has_uv)
-    uv1 = dr.gather(mi.Point2f, UV, i1, has_uv)
-    uv2 = dr.gather(mi.Point2f, UV, i2, has_uv)
+    if any_uv:
+        uv0 = dr.gather(mi.Point2f, UV, i0, has_uv)
+        uv1 = dr.gather(mi.Point2f, UV, i1, has_uv)
+        uv2 = dr.gather(mi.Point2f, UV, i2, has_uv)
+    else:   # what those gathers would read
+        uv0 = uv1 = uv2 = dr.zeros(mi.Point2f, dr.width(valid))
     uv = b0 * uv0 + b1 * uv1 + b2 * uv2
     du0, du1 = uv1 - uv0, uv2 - uv0
     uvdet = du0.x * du1.y - du0.y * du1.x
