@@ -141,8 +141,10 @@ def _expand(counts: mi.UInt32):
     owner = dr.zeros(mi.UInt32, total)
     dr.scatter(owner, dr.arange(mi.UInt32, n), off, counts > 0)
     owner = dr.prefix_reduce(dr.ReduceOp.Max, owner, exclusive=False)
+    # rank stays symbolic: computed inside the consumer's kernel (one gather)
+    # instead of a kernel of its own that writes and rereads it.
     rank = dr.arange(mi.UInt32, total) - dr.gather(mi.UInt32, off, owner)
-    dr.eval(owner, rank)
+    dr.eval(owner)
     return owner, rank, total
 
 
