@@ -162,6 +162,16 @@ def surface_interaction(gb, data) -> mi.SurfaceInteraction3f:
     return si
 
 
+def part_bsdfs(gb, data):
+    """``si.shape.bsdf()`` per sample, gathered from a per-part table of BSDF
+    pointers instead of a vectorized call on the shapes."""
+    cached = getattr(data, "_part_bsdf_table", None)
+    if cached is None or cached[0] is not data.parts:
+        cached = (data.parts, mi.BSDFPtr([p.shape.bsdf() for p in data.parts]))
+        data._part_bsdf_table = cached
+    return dr.gather(mi.BSDFPtr, cached[1], gb.part, gb.valid)
+
+
 def _lattice_generator(count: int):
     # Rank-1 lattice (k/count, k*g/count) with the Fibonacci-like generator g ~ count/phi.
     g = max(1, int(round(count / ((1 + 5 ** 0.5) / 2))))
@@ -266,7 +276,7 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon:
     if not data.parts:
         return background(data, gb.d, ~valid)
     si = surface_interaction(gb, data)
-    bsdf = si.shape.bsdf()
+    bsdf = part_bsdfs(gb, data)
     emitter = si.shape.emitter() if data.has_surface_emitters else None
     # Emitters seen directly (area lights), as Mitsuba's integrators add them
     # (null EmitterPtr lanes evaluate to zero).
