@@ -172,6 +172,37 @@ def part_bsdfs(gb, data):
     return dr.gather(mi.BSDFPtr, cached[1], gb.part, gb.valid)
 
 
+# Scenes with at most this many distinct BSDFs evaluate Od by one masked direct
+# call per BSDF rather than a vectorized call through BSDF pointers.
+UNROLL_BSDFS = 4
+
+
+def _unrolled_diffuse_reflectance(gb, data, si):
+    """``eval_diffuse_reflectance`` per distinct BSDF, each on its own lanes
+    (None when there are more than UNROLL_BSDFS of them)."""
+    cached = getattr(data, "_bsdf_unroll", None)
+    if cached is None or cached[0] is not data.parts:
+        uniq, which = [], []
+        for p in data.parts:
+            b = p.shape.bsdf()
+            k = next((j for j, u in enumerate(uniq) if u is b), None)
+            if k is None:
+                uniq.append(b)
+                k = len(uniq) - 1
+            which.append(k)
+        cached = (data.parts, uniq, mi.UInt32(which) if len(uniq) <= UNROLL_BSDFS else None)
+        data._bsdf_unroll = cached
+    _, uniq, which = cached
+    if which is None:
+        return None
+    idx = dr.gather(mi.UInt32, which, gb.part, gb.valid) if len(uniq) > 1 else None
+    od = dr.zeros(mi.Spectrum, dr.width(gb.valid))
+    for j, b in enumerate(uniq):
+        active = gb.valid if idx is None else gb.valid & (idx == j)
+        od = dr.select(active, b.eval_diffuse_reflectance(si, active), od)
+    return od
+
+
 def _lattice_generator(count: int):
     # Rank-1 lattice (k/count, k*g/count) with the Fibonacci-like generator g ~ count/phi.
     g = max(1, int(round(count / ((1 + 5 ** 0.5) / 2))))
@@ -222,7 +253,9 @@ def _part_mask(gb, k):
 def diffuse_reflectance(gb, data, si, bsdf, texture_filter: str = "mitsuba"):
     """Od per sample: Mitsuba's ``eval_diffuse_reflectance``, or with
     ``texture_filter='trilinear'`` a mipmapped lookup of the parts' bitmaps."""
-    od = bsdf.eval_diffuse_reflectance(si, gb.valid)
+    od = _unrolled_diffuse_reflectance(gb, data, si)
+    if od is None:
+        od = bsdf.eval_diffuse_reflectance(si, gb.valid)
     if texture_filter == "trilinear" and gb.duv_dx is not None:
         from .texture import Texture
         for k, part in enumerate(data.parts):   # one masked lookup per textured part
