@@ -1,4 +1,5 @@
-"""python -m benchmarks [NAME ...]: run bench_*.py modules, print ratio tables."""
+"""python -m benchmarks [NAME ...]: run bench_*.py modules (all, or those named, with or
+without the bench_ prefix), print ratio tables."""
 from __future__ import annotations
 
 import importlib
@@ -14,7 +15,11 @@ def main(argv=None) -> int:
     mitsuba_plugins.register()
     mods = sorted(m.name for m in pkgutil.iter_modules(benchmarks.__path__) if m.name.startswith("bench_"))
     if argv:
-        mods = [m for m in mods if any(a in m for a in argv)]
+        unknown = [a for a in argv if a not in mods and f"bench_{a}" not in mods]
+        if unknown:
+            print(f"unknown benchmark(s) {unknown}; expected some of {[m[6:] for m in mods]}", file=sys.stderr)
+            return 2
+        mods = [m for m in mods if m in argv or m[6:] in argv]
     for name in mods:
         mod = importlib.import_module(f"benchmarks.{name}")
         print(f"\n== {name}: {(mod.__doc__ or '').strip().splitlines()[0] if mod.__doc__ else ''}")
