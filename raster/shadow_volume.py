@@ -692,18 +692,17 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
     cam = data.camera
     N = 1 if isinstance(lights, HardLight) else len(lights)
     size = target.size
-    valid, _, z = rasterize.resolve(zbuf)
-    zmax = float(dr.max(dr.select(valid, z, 0.0))[0])
+    zmax, idle, behind = _depth_bound_and_idle(data, target, zbuf, lights, c, planes=True)
     if not zmax > 0:
         st = _stencil.clear(size * N)
         return Mask(st, st != 0, 0)
-    exclude_parts = tuple(exclude_parts) + tuple(idle_sheets(data, target, zbuf, lights, c))
+    exclude_parts = tuple(exclude_parts) + tuple(idle)
     vol = build(data, lights, caps=(method == "zfail"), exclude_parts=exclude_parts)
     if len(vol) == 0:
         st = _stencil.clear(size * N)
         return Mask(st, st != 0, 0)
     h, planes, offsets = _volume_inputs(vol, cam, target, c, face_offsets)
-    bound = [(0.0, 0.0, -1.0, dr.opaque(mi.Float, zmax * (1.0 + 1e-5)))]
+    bound = [(0.0, 0.0, -1.0, dr.opaque(mi.Float, zmax * (1.0 + 1e-5)))] + behind
     complement = False
     if not shortcut:
         extra = []
@@ -773,31 +772,65 @@ def idle_sheets(data, target, zbuf, lights, c=None):
     """Planar open parts whose shadow volume holds no visible sample: every
     visible point is on the lights' side of the sheet's plane (or on it), so
     the volume behind it changes no count and is not drawn (a floor under its
-    lights).  One reduction over the depth buffer per sheet."""
+    lights).  One pass over the depth buffer for all sheets."""
+    return _depth_bound_and_idle(data, target, zbuf, lights, c)[1]
+
+
+def _depth_bound_and_idle(data, target, zbuf, lights, c=None, planes=False):
+    """(farthest visible camera-space z, or 0 when nothing is visible;
+    :func:`idle_sheets`) from one kernel over the depth buffer and one
+    reduction each (one host sync).  With ``planes``, also the clip planes
+    (homogeneous camera space) of the idle sheets the eye is on the lights'
+    side of: every visible point is on that side too (up to ``eps``), so along
+    an eye ray the volume behind the sheet (by more than ``2 eps``) lies
+    beyond the visible point and fails the depth test (the signed distance
+    is affine along the ray), like the far depth bound."""
+    valid, _, z = rasterize.resolve(zbuf)
+    # valid depths are positive and finite: their bits order as the floats do,
+    # and an integer max reduces faster than a float one
+    zbits = dr.select(valid, mi.UInt32(zbuf >> 32), 0)
     topo = topology(data)
     sheets = [k for k, pl in enumerate(topo.part_plane or []) if pl is not None]
-    if not sheets:
-        return []
     lights = [lights] if isinstance(lights, HardLight) else list(lights)
-    import importlib
-    R = importlib.import_module("raster.render")
-    valid, _, z = rasterize.resolve(zbuf)
-    o, d = R.sample_rays(data, target, c=c)
-    Rm = (c or data.camera.opaque())["R"]
-    cos_axis = d[0] * Rm[0][2] + d[1] * Rm[1][2] + d[2] * Rm[2][2]
-    p = o + d * dr.select(valid, z / cos_axis, 0.0)
-    from .shadow_map import scene_bounds
-    lo, hi = scene_bounds(data)
-    eps = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-30)
-    idle = []
-    for k in sheets:
-        n, off = topo.part_plane[k]
-        sides = [np.sign(np.dot(n, l.position) - off) if l.kind == "point" else np.sign(np.dot(n, l.direction))
-                 for l in lights]
-        if any(sd == 0 for sd in sides) or len(set(sides)) != 1:
+    cand, flags = [], []
+    if sheets:
+        from .shadow_map import scene_bounds
+        lo, hi = scene_bounds(data)
+        eps = 1e-5 * max(float(np.linalg.norm(hi - lo)), 1e-30)
+        p = None
+        for k in sheets:
+            n, off = topo.part_plane[k]
+            sides = [np.sign(np.dot(n, l.position) - off) if l.kind == "point" else np.sign(np.dot(n, l.direction))
+                     for l in lights]
+            if any(sd == 0 for sd in sides) or len(set(sides)) != 1:
+                continue
+            if p is None:
+                import importlib
+                R = importlib.import_module("raster.render")
+                o, d = R.sample_rays(data, target, c=c)
+                Rm = (c or data.camera.opaque())["R"]
+                cos_axis = d[0] * Rm[0][2] + d[1] * Rm[1][2] + d[2] * Rm[2][2]
+                p = o + d * dr.select(valid, z / cos_axis, 0.0)
+            sd = float(sides[0])
+            dist = (p[0] * float(n[0]) + p[1] * float(n[1]) + p[2] * float(n[2]) - off) * sd
+            cand.append((k, n, off, sd))
+            flags.append(valid & (dist < -eps))
+    dr.eval(zbits, *flags)
+    zmax_bits = dr.max(zbits)
+    below = [dr.any(f) for f in flags]
+    dr.eval(zmax_bits, *below)
+    zmax = float(dr.reinterpret_array(mi.Float, zmax_bits)[0])
+    idle = [k for (k, *_), b in zip(cand, below) if not bool(b[0])]
+    if not planes:
+        return zmax, idle
+    behind = []
+    M = data.camera.to_world
+    Rn, eye = np.asarray(M[:3, :3], np.float64), np.asarray(M[:3, 3], np.float64)
+    for (k, n, off, sd), b in zip(cand, below):
+        if bool(b[0]) or not (np.dot(n, eye) - off) * sd > 4 * eps:
             continue
-        sd = float(sides[0])
-        dist = (p[0] * float(n[0]) + p[1] * float(n[1]) + p[2] * float(n[2]) - off) * sd
-        if not bool(dr.any(valid & (dist < -eps))[0]):
-            idle.append(k)
-    return idle
+        # sd (n . p - off) + 2 eps >= 0 with p = R x + o w (x camera space)
+        a = sd * (Rn.T @ np.asarray(n, np.float64))
+        dd = sd * (float(np.dot(n, eye)) - off) + 2 * eps
+        behind.append(tuple(dr.opaque(mi.Float, float(x)) for x in (a[0], a[1], a[2], dd)))
+    return zmax, idle, behind
