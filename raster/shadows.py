@@ -205,6 +205,11 @@ class ShadowPass:
         the visible point, box-filtered over the pixel's samples (1 on background)."""
         t = self.target
         H, W, L = t.height, t.width, len(self.data.lights)
+        if L and not any(light.index in self._lit for light in self.data.lights):
+            # no light has a shadow value: S = 1 everywhere (the box filter's
+            # float32 result for spp ones, spp * (1 / spp), kept bit for bit)
+            one = float(np.float32(t.spp) * np.float32(1.0 / t.spp)) if t.spp > 1 else 1.0
+            return mi.TensorXf(dr.full(mi.Float, one, H * W * L), shape=(H, W, L))
         cols = []
         for light in self.data.lights:
             s = self._lit.get(light.index)
