@@ -805,14 +805,22 @@ def _depth_bound_and_idle(data, target, zbuf, lights, c=None, planes=False):
             if any(sd == 0 for sd in sides) or len(set(sides)) != 1:
                 continue
             if p is None:
-                import importlib
-                R = importlib.import_module("raster.render")
-                o, d = R.sample_rays(data, target, c=c)
-                Rm = (c or data.camera.opaque())["R"]
-                cos_axis = d[0] * Rm[0][2] + d[1] * Rm[1][2] + d[2] * Rm[2][2]
-                p = o + d * dr.select(valid, z / cos_axis, 0.0)
+                X, Y = target.sample_position(dr.arange(mi.UInt32, target.size))
+                zv = dr.select(valid, z, 0.0)
+                p = True
             sd = float(sides[0])
-            dist = (p[0] * float(n[0]) + p[1] * float(n[1]) + p[2] * float(n[2]) - off) * sd
+            # the visible point is o + z R D, D = ((sx - cx) / ax, (sy - cy) / ay, 1) the
+            # camera direction through (X, Y) (camera.camera_direction), so its signed
+            # distance is k0 + z (alpha X + beta Y + gamma): host constants, opaque
+            cam = data.camera
+            M = np.asarray(cam.to_world, np.float64)
+            m = M[:3, :3].T @ np.asarray(n, np.float64)
+            sw, sh = 1.0 / (cam.width * target.n), 1.0 / (cam.height * target.n)
+            coef = [sd * m[0] * sw / cam.ax, sd * m[1] * sh / cam.ay,
+                    sd * (m[2] - m[0] * cam.cx / cam.ax - m[1] * cam.cy / cam.ay),
+                    sd * (float(np.dot(n, M[:3, 3])) - off)]
+            al, be, ga, k0 = [dr.opaque(mi.Float, float(x)) for x in coef]
+            dist = dr.fma(zv, dr.fma(al, X, dr.fma(be, Y, ga)), k0)
             cand.append((k, n, off, sd))
             flags.append(valid & (dist < -eps))
     dr.eval(zbits, *flags)
