@@ -196,6 +196,19 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
                               tri, depth_offset)
 
 
+def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, depth_offset=None,
+                      c=None) -> Fragments:
+    """:func:`fragments` of camera-space triangles already inside the clip
+    planes of ``camera`` (:func:`raster.clip.planes`, finite corners): no
+    world-to-camera copy and no clipper pass."""
+    c = c or camera.opaque()
+    T = dr.width(c0[0])
+    facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
+    dr.eval(c0, c1, c2, *planes)
+    return _rasterize_clipped(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target, None, None, tuple(planes),
+                              facing_sign, c, tri, depth_offset)
+
+
 def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c,
                        user_tri=None, depth_offset=None):
     S = float(SUBPIXEL)

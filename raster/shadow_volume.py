@@ -593,7 +593,14 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
             finite &= dr.isfinite(x)
     inside_all &= finite
     straddle = ~inside_all & ~outside_any & finite
-    dr.eval(inside_all, straddle)
+    # kept finite corners within the rasterizer's far plane (1e30, see
+    # _identity_camera): then its clipper would pass every triangle unchanged
+    far = mi.Bool(False)
+    for v in h:
+        far |= (v[3] > 0) & ~(v[2] <= _FAR * (1.0 - 1e-6))
+    far &= inside_all
+    dr.eval(inside_all, straddle, far)
+    skip_clipper = not bool(dr.any(far)[0])
     if info is not None:
         info["near_cut"] = _cuts_near_rectangle(h, camera, target, c, pls[0], finite)
     keep = dr.compress(inside_all)
@@ -634,13 +641,20 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     # planes and offsets go by position in the rasterizer's input; fragments report our ids
     planes = tuple(dr.gather(mi.Float, x, tri) for x in (pa, pb, pe))
     offsets = None if depth_offset is None else dr.gather(mi.UInt32, depth_offset, tri)
+    if skip_clipper:
+        # every corner is inside the rasterizer's planes (ours lie inside them)
+        return rasterize.fragments_clipped(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
+                                           depth_offset=offsets, c=cam_id.opaque())
     return rasterize.fragments(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
                                depth_offset=offsets, c=cam_id.opaque())
 
 
+_FAR = 1e30
+
+
 def _identity_camera(camera):
     # camera space in, no far plane: volumes reach infinity (GL's infinite projection)
-    return replace(camera, to_world=np.eye(4), far=1e30)
+    return replace(camera, to_world=np.eye(4), far=_FAR)
 
 
 # -- the stencil passes ---------------------------------------------------------------
