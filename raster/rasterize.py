@@ -206,11 +206,11 @@ def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, d
     facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
     dr.eval(c0, c1, c2, *planes)
     return _rasterize_clipped(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target, None, None, tuple(planes),
-                              facing_sign, c, tri, depth_offset)
+                              facing_sign, c, tri, depth_offset, lazy_tri=True)
 
 
 def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c,
-                       user_tri=None, depth_offset=None):
+                       user_tri=None, depth_offset=None, lazy_tri=False):
     S = float(SUBPIXEL)
     half = S / 2
     W, H = target.grid_w, target.grid_h
@@ -301,7 +301,12 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
                       front=dr.gather(mi.Bool, front, tri_local))
     # Materialize the stream: consumers (depth test, stencil counts) scatter
     # from it, and an atomic scatter fused into this kernel runs 2x slower.
-    dr.eval(frags.sample, frags.tri, frags.depth, frags.front)
+    if lazy_tri:
+        # ids left symbolic (gathers from evaluated arrays): computed only by
+        # a consumer that reads them (the stencil counts do not)
+        dr.eval(frags.sample, frags.depth, frags.front)
+    else:
+        dr.eval(frags.sample, frags.tri, frags.depth, frags.front)
     return frags
 
 
