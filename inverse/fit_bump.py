@@ -45,6 +45,7 @@ import numpy as np
 
 from mitsuba_plugins import ReliefError
 
+from .targets import checked_target
 from .result import FitResult
 
 BACKENDS = ("mitsuba", "raster")
@@ -164,12 +165,6 @@ def psnr(image, reference, peak=None) -> float:
 
 
 # -- input checks --------------------------------------------------------------------
-def _film_shape(sensor) -> tuple[int, int, int]:
-    film = sensor.film()
-    w, h = film.crop_size()
-    return int(h), int(w), int(film.base_channels_count())
-
-
 def _validate(scene, targets, param, sensors, iterations, lr, smoothness, levels, precondition,
               spp, backend, raster_spp, init, checkpoint, checkpoint_every, resume):
     import drjit as dr
@@ -215,19 +210,9 @@ def _validate(scene, targets, param, sensors, iterations, lr, smoothness, levels
                           f"sensors {sensors}), got {len(targets)}")
     checked = []
     for i, (t, s) in enumerate(zip(targets, sensors)):
-        shape = _film_shape(all_sensors[s])
-        t = np.asarray(t, dtype=np.float32)
-        if t.ndim == 2 and shape[2] == 1:
-            t = t[..., None]
-        if t.shape != shape:
-            raise ReliefError(f"fit_bump: target {i}: expected an image of shape {shape} (the film of sensor "
-                              f"{s}: {shape[1]}x{shape[0]}, {shape[2]} channels), got shape {t.shape}")
-        bad = ~np.isfinite(t)
-        if bad.any():
-            raise ReliefError(f"fit_bump: target {i}: {int(bad.sum())} values are NaN or inf "
-                              f"(first at pixel {tuple(int(k) for k in np.argwhere(bad)[0][:2])})")
-        if backend == "raster" and shape[2] != 3:
-            raise ReliefError(f"fit_bump: target {i}: the raster backend renders RGB; the film has {shape[2]} channels")
+        t = checked_target(t, all_sensors[s], f"fit_bump: target {i}", f"the film of sensor {s}")
+        if backend == "raster" and t.shape[2] != 3:
+            raise ReliefError(f"fit_bump: target {i}: the raster backend renders RGB; the film has {t.shape[2]} channels")
         checked.append(t)
 
     def _number(name, v, lo, strict, integer=False):
@@ -335,7 +320,6 @@ class Objective:
     def evaluate(self, h, iteration: int = 0, grad: bool = True):
         """(loss, gradient (H, W, C) float64 or None, [images])."""
         import drjit as dr
-        import mitsuba as mi
         n = len(self.sensors)
         ht = self._set(h, grad)
         loss, images = 0.0, []

@@ -25,6 +25,7 @@ import numpy as np
 
 from mitsuba_plugins import ReliefError
 
+from .targets import checked_target
 from .result import FitResult
 
 METHODS = ("lm", "bfgs", "adam")
@@ -45,19 +46,7 @@ def _validate(scene, target, param, init, method, spp, checkpoint_every, checkpo
     if param_size(params[param]) != 1 or dr.depth_v(params[param]) != 1:
         raise ReliefError(f"fit_ior: parameter {param!r}: expected a single scalar (an eta), "
                           f"got {type(params[param]).__name__} of {param_size(params[param])} values")
-    film = scene.sensors()[0].film()
-    w, h = film.crop_size()
-    shape = (int(h), int(w), int(film.base_channels_count()))
-    target = np.asarray(target, dtype=np.float32)
-    if target.ndim == 2 and shape[2] == 1:
-        target = target[..., None]
-    if target.shape != shape:
-        raise ReliefError(f"fit_ior: target: expected an image of shape {shape} (the sensor's film: "
-                          f"{shape[1]}x{shape[0]}, {shape[2]} channels), got shape {target.shape}")
-    bad = ~np.isfinite(target)
-    if bad.any():
-        raise ReliefError(f"fit_ior: target: {int(bad.sum())} values are NaN or inf "
-                          f"(first at pixel {tuple(int(i) for i in np.argwhere(bad)[0][:2])})")
+    target = checked_target(target, scene.sensors()[0], "fit_ior: target")
     try:
         init = float(init)
     except (TypeError, ValueError):

@@ -47,7 +47,7 @@ import numpy as np
 
 from mitsuba_plugins import ReliefError
 
-from . import interpolate, rasterize
+from . import rasterize
 from . import scene as _scene
 from . import shading as _shading
 from . import shadows as _shadows
@@ -227,7 +227,6 @@ def render(scene, mirror, *, method: str = "stencil", spp: int = 1, shading: str
     H, W = cam.height, cam.width
     mparts = mirror_parts(data, mirror)
     p0, n = plane(data, mparts, cam.origin)
-    others = [k for k in range(len(data.parts)) if k not in mparts]
 
     # the actual scene (mirror included): visibility, G-buffer, shading
     _, zbuf = R.geometry_pass(data, target, c=c)

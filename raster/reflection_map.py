@@ -45,7 +45,6 @@ self-reflections, the centre of projection of a cube map is one point).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi

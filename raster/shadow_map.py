@@ -304,7 +304,6 @@ def lookup(smap: ShadowMap, p, n=None, settings: Settings | None = None, active=
     geometric normals ``n`` (for the slope bias; None: constant bias only):
     1 lit, 0 in shadow, in between with PCF.  Points outside a spot's view are lit."""
     settings = settings or Settings()
-    res = smap.resolution
     N = dr.width(p[0])
     light = smap.light
     if light.kind == "directional":

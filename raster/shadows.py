@@ -37,7 +37,6 @@ which is checked).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import drjit as dr
 import mitsuba as mi

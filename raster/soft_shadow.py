@@ -20,7 +20,6 @@ This module also gives the accumulation on its own, independent of shading:
 """
 from __future__ import annotations
 
-import math
 
 import drjit as dr
 import mitsuba as mi

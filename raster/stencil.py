@@ -38,7 +38,7 @@ rules to the next fragment of every sample.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import drjit as dr
 import mitsuba as mi
@@ -302,7 +302,6 @@ def draw(frags, state: State, depth: mi.UInt64, stencil: mi.UInt32, *, need_pass
     if len(frags) == 0:
         empty = dr.zeros(mi.Bool, 0)
         return Result(depth, stencil, empty, empty, frags, False)
-    maxv = state.max_value
     faces = (state.front, state.back)
     kind = _commutative_kind(state, faces)
     depth_writes = state.depth_test and state.depth_write

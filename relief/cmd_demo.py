@@ -51,7 +51,6 @@ def _panels(scene, path_spp):
 
 def side_by_side(images, labels, path, columns=2):
     """One PNG of the tone-mapped panels in a grid, each with its label."""
-    import numpy as np
     from PIL import Image, ImageDraw
     from relief.imageio import atomic_path, to_png8
     tiles = [Image.fromarray(to_png8(img)) for img in images]
