@@ -32,11 +32,16 @@ def planes(camera, grid_w: int, grid_h: int, scale: float, c=None):
     """Camera-space half spaces a.p + d >= 0 as (ax, ay, az, d) tuples:
     near, far, then the guard band left/right/top/bottom."""
     c = c or camera.opaque()
-    W, H, G = float(grid_w), float(grid_h), float(GUARD)
+    return [(0.0, 0.0, 1.0, -camera.near), (0.0, 0.0, -1.0, camera.far)] + \
+        border_planes(grid_w, grid_h, float(GUARD), c)
+
+
+def border_planes(grid_w: int, grid_h: int, guard: float, c):
+    """The sample grid widened by ``guard`` samples on each side, as camera-space
+    half spaces (left, right, top, bottom); ``c``: the camera's opaque constants."""
+    W, H, G = float(grid_w), float(grid_h), float(guard)
     # X = W (ax x/z + cx) >= -G  <=>  W ax x + (W cx + G) z >= 0 (z > 0 after the near plane)
     return [
-        (0.0, 0.0, 1.0, -camera.near),
-        (0.0, 0.0, -1.0, camera.far),
         (W * c["ax"], 0.0, W * c["cx"] + G, 0.0),
         (-W * c["ax"], 0.0, (W + G) - W * c["cx"], 0.0),
         (0.0, H * c["ay"], H * c["cy"] + G, 0.0),

@@ -413,17 +413,8 @@ def _clip_planes(camera, target, c):
     a little inside the rasterizer's own (raster.clip.planes), so that every
     clipped triangle passes its clipper untouched; no far plane: volumes reach
     infinity."""
-    W, H = float(target.grid_w), float(target.grid_h)
-    G = float(_clip.GUARD - 64)
     near = camera.near * (1.0 + 1e-4) + 1e-7
-    # X = W (ax x/z + cx) >= -G  <=>  W ax x + (W cx + G) z >= 0
-    return [
-        (0.0, 0.0, 1.0, -near),
-        (W * c["ax"], 0.0, W * c["cx"] + G, 0.0),
-        (-W * c["ax"], 0.0, (W + G) - W * c["cx"], 0.0),
-        (0.0, H * c["ay"], H * c["cy"] + G, 0.0),
-        (0.0, -H * c["ay"], (H + G) - H * c["cy"], 0.0),
-    ]
+    return [(0.0, 0.0, 1.0, -near)] + _clip.border_planes(target.grid_w, target.grid_h, _clip.GUARD - 64, c)
 
 
 def _hdist(pl, v):
