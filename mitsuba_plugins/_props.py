@@ -76,3 +76,8 @@ def load_bitmap(path: str, plugin: str, param: str = "filename") -> mi.Bitmap:
         return mi.Bitmap(resolved)
     except Exception as e:
         raise ReliefError(f"{plugin}: parameter '{param}': cannot read image file {path!r}: {e}") from e
+
+
+def indent(obj) -> str:
+    """``str(obj)`` indented to nest inside another plugin's ``to_string``."""
+    return str(obj).replace("\n", "\n  ")

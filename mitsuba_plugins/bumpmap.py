@@ -154,14 +154,10 @@ def _build():
 
         def to_string(self):
             return (f"ReliefBumpMap[\n  mode = {self.mode},\n"
-                    f"  nested_bsdf = {_indent(self.nested)},\n"
-                    f"  nested_texture = {_indent(self.texture)},\n"
+                    f"  nested_bsdf = {_props.indent(self.nested)},\n"
+                    f"  nested_texture = {_props.indent(self.texture)},\n"
                     f"  scale = {self.scale[0] if dr.width(self.scale) == 1 else self.scale},\n"
                     f"  flip_invalid_normals = {self.flip_normals},\n"
                     f"  use_shadowing_function = {self.use_shadowing}\n]")
 
     return ReliefBumpMap
-
-
-def _indent(obj) -> str:
-    return str(obj).replace("\n", "\n  ")

@@ -76,13 +76,9 @@ def _build():
             pass
 
         def to_string(self):
-            return (f"ReliefNormalMap[\n  nested_bsdf = {_indent(self.nested)},\n"
-                    f"  normalmap = {_indent(self.normalmap)},\n"
+            return (f"ReliefNormalMap[\n  nested_bsdf = {_props.indent(self.nested)},\n"
+                    f"  normalmap = {_props.indent(self.normalmap)},\n"
                     f"  flip_invalid_normals = {self.flip_normals},\n"
                     f"  use_shadowing_function = {self.use_shadowing}\n]")
 
     return ReliefNormalMap
-
-
-def _indent(obj) -> str:
-    return str(obj).replace("\n", "\n  ")
