@@ -221,13 +221,16 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     _check_variant()
     _transparency.check(transparency, layers)
     _reflection_map.check(reflections)
+    if shading not in _shading.MODES:
+        raise ReliefError(f"raster: shading: expected one of {', '.join(_shading.MODES)}, got {shading!r}")
+    if texture_filter not in _shading.TEXTURE_FILTERS:
+        raise ReliefError(f"raster: texture_filter: expected one of {', '.join(_shading.TEXTURE_FILTERS)}, "
+                          f"got {texture_filter!r}")
     if isinstance(scene, _scene.SceneData):
         data = scene
     else:
         data = _scene.load(scene, sensor=sensor, sphere_segments=sphere_segments,
                            disk_segments=disk_segments, light_samples=light_samples)
-    if shading not in _shading.MODES:
-        raise ReliefError(f"raster: shading: expected one of {', '.join(_shading.MODES)}, got {shading!r}")
     cam = data.camera
     target = Target.for_spp(cam.width, cam.height, spp)
     c = cam.opaque()
@@ -236,9 +239,6 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
         frags, zbuf = geometry_pass(data, target, cull=cull, priority=priority, c=c)
     else:
         frags, zbuf = None, rasterize.clear_depth(target)
-    if texture_filter not in _shading.TEXTURE_FILTERS:
-        raise ReliefError(f"raster: texture_filter: expected one of {', '.join(_shading.TEXTURE_FILTERS)}, "
-                          f"got {texture_filter!r}")
     gb = gbuffer_pass(data, target, zbuf, c=c, differentials=texture_filter == "trilinear")
     # Shadows (raster.shadows): S_i per light through the visibility callback.
     offsets = part_offsets(data, priority)
@@ -271,8 +271,8 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
         if data.parts else dr.full(mi.Int32, -1, W * H)
     if not mi.is_rgb:
         color = mi.Color3f(color[0], color[0], color[0])
-    # One kernel for the whole frame: the flattening scatters below (colour,
-    # normal, uv) run first and alone; depth and shape_index then recomputed the G-buffer.
+    # Scheduled with the flattening scatters below (colour, normal, uv), so the
+    # whole frame is one kernel instead of a second one recomputing the G-buffer.
     dr.schedule(depth, shape_index)
     return Frame(
         color=mi.TensorXf(dr.ravel(mi.Color3f(color)), shape=(H, W, 3)),
