@@ -42,6 +42,7 @@ import mitsuba as mi
 from mitsuba_plugins import ReliefError
 
 from . import clip as _clip
+from . import hiz as _hiz
 
 SUBPIXEL = 256                # fixed-point steps per sample (8 bits, like GPUs)
 MAX_GRID = 16384              # largest sample-grid side (with clip.GUARD: |x| < 2^15 samples)
@@ -164,7 +165,7 @@ def depth_planes(c0, c1, c2, camera, target: Target, c=None):
 
 
 def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=None,
-              planes=None, depth_offset=None, c=None) -> Fragments:
+              planes=None, depth_offset=None, c=None, hiz=None) -> Fragments:
     """Rasterize world-space triangles (corners ``v0, v1, v2``: mi.Point3f) for
     ``camera`` on ``target``; returns every fragment (no depth test).
 
@@ -177,6 +178,10 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
     ``depth_offset`` UInt32 per triangle: units in the last place subtracted from
                  its fragments' depth (like glPolygonOffset's units): coplanar
                  surface-detail polygons (decals) win the depth test over their base
+    ``hiz``      :class:`raster.hiz.HiZ` of the depth buffer the fragments will be
+                 tested against: drop row spans whose every fragment fails the
+                 depth test ``less`` there (for consumers that count only passing
+                 fragments; ignored with ``depth_offset``)
     ============ ====================================================================
     """
     if cull not in (None, "back", "front"):
@@ -193,24 +198,29 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
     k0, k1, k2, ktri = _clip.clip(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target.grid_w,
                                   target.grid_h, target.n, c)
     return _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, (pa, pb, pe), facing_sign, c,
-                              tri, depth_offset)
+                              tri, depth_offset, hiz=hiz if depth_offset is None else None)
 
 
 def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, depth_offset=None,
-                      c=None) -> Fragments:
+                      c=None, hiz=None) -> Fragments:
     """:func:`fragments` of camera-space triangles already inside the clip
     planes of ``camera`` (:func:`raster.clip.planes`, finite corners): no
-    world-to-camera copy and no clipper pass."""
+    world-to-camera copy and no clipper pass.  ``hiz`` (:class:`raster.hiz.HiZ`
+    of the depth buffer the fragments will be tested against, optional): drop
+    the row spans whose every fragment fails the depth test ``less`` there
+    (for consumers that count depth-passing fragments only; ignored with
+    ``depth_offset``)."""
     c = c or camera.opaque()
     T = dr.width(c0[0])
     facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
     dr.eval(c0, c1, c2, *planes)
     return _rasterize_clipped(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target, None, None, tuple(planes),
-                              facing_sign, c, tri, depth_offset, lazy_tri=True)
+                              facing_sign, c, tri, depth_offset, lazy_tri=True,
+                              hiz=hiz if depth_offset is None else None)
 
 
 def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c,
-                       user_tri=None, depth_offset=None, lazy_tri=False):
+                       user_tri=None, depth_offset=None, lazy_tri=False, hiz=None):
     S = float(SUBPIXEL)
     half = S / 2
     W, H = target.grid_w, target.grid_h
@@ -274,6 +284,12 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
         hi = dr.select(A < 0, dr.minimum(hi, dr.floor(bound)), hi)
         empty = (A == 0) & (C < bias)
         hi = dr.select(empty, lo - 1, hi)
+    if hiz is not None:
+        tid_row = dr.gather(mi.UInt32, ktri, t)
+        pa, pb, pe = (dr.gather(mi.Float, x, tid_row) for x in planes)
+        # clamped into Int32 range; an empty span stays empty
+        lo_i, hi_i = mi.Int32(dr.minimum(lo, float(W))), mi.Int32(dr.maximum(hi, -1.0))
+        hi = dr.select(_hiz.span_fails(hiz, gy, lo_i, hi_i, pa, pb, pe), lo - 1, hi)
     ncols = mi.UInt32(dr.select(hi >= lo, mi.Int32(hi - lo) + 1, 0))
     row_col0 = mi.Int32(lo)
     dr.eval(ncols, row_col0, gy)

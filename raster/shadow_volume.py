@@ -72,6 +72,7 @@ import numpy as np
 from mitsuba_plugins import ReliefError
 
 from . import clip as _clip
+from . import hiz as _hiz
 from . import rasterize
 from . import stencil as _stencil
 from .rasterize import Target
@@ -554,7 +555,8 @@ def _volume_inputs(vol, camera, target, c, face_offsets=None):
     return h, planes, offsets
 
 
-def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, info=None, extra_planes=()):
+def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, info=None, extra_planes=(),
+                          hiz=None):
     """Fragments of triangles with homogeneous camera-space corners ``h`` (three
     lists [x, y, z, w], w = 1 for points, 0 for directions), each with its depth
     plane ``planes`` (:func:`raster.rasterize.depth_planes`) and optional
@@ -562,7 +564,9 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     Clipped here against the near plane and the guard band (no far plane), so
     the rasterizer's own clipper finds every triangle inside.  ``info`` (a
     dict, optional) receives ``near_cut``: some triangle reaches behind the
-    near plane; ``extra_planes``: more (a, b, c, d) half spaces to clip against."""
+    near plane; ``extra_planes``: more (a, b, c, d) half spaces to clip against;
+    ``hiz``: see :func:`raster.rasterize.fragments` (for passes that count
+    depth-passing fragments only)."""
     c = c or camera.opaque()
     n = dr.width(h[0][0])
     if n == 0:
@@ -635,9 +639,9 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     if skip_clipper:
         # every corner is inside the rasterizer's planes (ours lie inside them)
         return rasterize.fragments_clipped(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
-                                           depth_offset=offsets, c=cam_id.opaque())
+                                           depth_offset=offsets, c=cam_id.opaque(), hiz=hiz)
     return rasterize.fragments(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
-                               depth_offset=offsets, c=cam_id.opaque())
+                               depth_offset=offsets, c=cam_id.opaque(), hiz=hiz)
 
 
 _FAR = 1e30
@@ -720,7 +724,9 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
         extra = bound if complement else []
     else:
         extra = bound
-    frags = rasterize_homogeneous(h, planes, cam, target, c, offsets, extra_planes=extra)
+    # only depth-passing fragments count, unless depth fail is drawn literally
+    hiz = _hiz.build(zbuf, target) if shortcut and (method != "zfail" or complement) else None
+    frags = rasterize_homogeneous(h, planes, cam, target, c, offsets, extra_planes=extra, hiz=hiz)
     if N > 1 and len(frags):
         # one stencil (and a copy of the depth buffer) per light
         light = dr.gather(mi.UInt32, vol.light, frags.tri)
