@@ -733,7 +733,10 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
         frags = rasterize.Fragments(frags.sample + light * size, frags.tri, frags.depth, frags.front)
         zbuf = dr.gather(mi.UInt64, zbuf, dr.arange(mi.UInt32, size * N) % size)
     if complement:
-        st = _zfail_by_complement(frags, zbuf, _corner_crossings(vol, cam, target, N, face_offsets), size, N, bits)
+        total = _near_plane_containment(vol, lights, cam, target)
+        if total is None:
+            total = _corner_crossings(vol, cam, target, N, face_offsets)
+        st = _zfail_by_complement(frags, zbuf, total, size, N, bits)
         return Mask(st, st != 0, len(frags))
     res = _stencil.draw(frags, state, zbuf, _stencil.clear(size * N))
     return Mask(res.stencil, res.stencil != 0, len(frags))
@@ -753,6 +756,82 @@ def _corner_crossings(vol, camera, target, N, face_offsets=None):
         delta = dr.select(f.front, mi.UInt32(0xFFFFFFFF), mi.UInt32(1))
         dr.scatter_reduce(dr.ReduceOp.Add, total, delta, dr.gather(mi.UInt32, vol.light, f.tri))
     return total
+
+
+# Grid positions (fractions of the grid) where the near plane's containment is evaluated.
+_PROBES = ((0.5, 0.5), (0.13, 0.81), (0.87, 0.19))
+_UNSURE = 1e-9
+
+
+def _near_plane_containment(vol, lights, camera, target):
+    """Per light (UInt32), the number of shadow volumes containing the visible
+    part of the near plane, analytically, or None where that is not certain.
+
+    The volume of a cap is the set of points whose segment to the light
+    crosses it, counted with the cap's orientation towards the light; their
+    sum is the closed volume's winding number, which the rasterizer's signed
+    crossing count along any eye ray (:func:`_corner_crossings`) equals when no
+    volume polygon cuts the visible near plane: the snapped, watertight
+    projections of a closed surface cover every sample with the same signed
+    count.  Segment / triangle tests (Moller & Trumbore 1997) in float64 at
+    the near-plane points of three samples; if they disagree or one is within
+    ``_UNSURE`` of an edge, None (the caller rasterizes instead)."""
+    if len(vol) == 0:
+        return None
+    kind, Lv, N = _lights(lights)
+    M = np.asarray(camera.to_world, np.float64)
+    zn = camera.near * (1.0 + 1e-4) + 1e-7          # the volumes' near clip plane (_clip_planes)
+    probes = []
+    for fx, fy in _PROBES:
+        sx = (np.floor(fx * target.grid_w) + 0.5) / target.grid_w
+        sy = (np.floor(fy * target.grid_h) + 0.5) / target.grid_h
+        d = np.array([(sx - camera.cx) / camera.ax, (sy - camera.cy) / camera.ay, 1.0]) * zn
+        probes.append(M[:3, :3] @ d + M[:3, 3])
+    probes = np.array(probes)
+    K, n = len(probes), len(vol)
+    F64 = mi.Float64
+    idx = dr.arange(mi.UInt32, n * K)
+    tri, k = idx // K, idx % K
+    cap = dr.gather(mi.UInt32, vol.kind, tri) == FRONT_CAP
+    g = lambda P: [F64(dr.gather(mi.Float, P[i], tri, cap)) for i in range(3)]
+    a, b, cc = g(vol.p0), g(vol.p1), g(vol.p2)
+    p = [dr.gather(F64, F64(probes[:, i]), k) for i in range(3)]
+    light = dr.gather(mi.UInt32, vol.light, tri, cap)
+    L = [F64(dr.gather(mi.Float, Lv[i], light)) if N > 1 else F64(Lv[i]) for i in range(3)]
+    # point light: the segment p -> L (t in (0, 1)); directional: the ray p + t d (t > 0)
+    D = [L[i] - p[i] for i in range(3)] if kind == "point" else L
+    sub = lambda u, v: [u[i] - v[i] for i in range(3)]
+    dot = lambda u, v: u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+    cross = lambda u, v: [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+    e1, e2 = sub(b, a), sub(cc, a)
+    q = cross(D, e2)
+    det = dot(e1, q)
+    inv = dr.rcp(det)
+    s_ = sub(p, a)
+    u = dot(s_, q) * inv
+    r = cross(s_, e1)
+    v = dot(D, r) * inv
+    t = dot(e2, r) * inv
+    w = 1.0 - u - v
+    t_hi = 1.0 if kind == "point" else dr.inf
+    hit = cap & (det != 0) & (u > 0) & (v > 0) & (w > 0) & (t > 0) & (t < t_hi)
+    # orientation of the cap towards the light: its normal e1 x e2 against D
+    o = dr.select(dot(cross(e1, e2), D) > 0, 1, -1)
+    near_edge = lambda x: dr.abs(x) < _UNSURE
+    in_span = (u > -_UNSURE) & (v > -_UNSURE) & (w > -_UNSURE) & (t > -_UNSURE) & (t < t_hi + _UNSURE)
+    unsure = cap & (det != 0) & in_span & (near_edge(u) | near_edge(v) | near_edge(w) | near_edge(t) |
+                                          (near_edge(t - 1.0) if kind == "point" else False))
+    unsure |= cap & (det == 0)
+    count = dr.zeros(mi.Int32, N * K + 1)
+    dr.scatter_reduce(dr.ReduceOp.Add, count, mi.Int32(o), light * K + k, hit)
+    dr.scatter_reduce(dr.ReduceOp.Add, count, mi.Int32(1), N * K, unsure)
+    c = np.asarray(count)
+    if c[-1] != 0:
+        return None
+    per = c[:-1].reshape(N, K)
+    if not (per == per[:, :1]).all():
+        return None
+    return mi.UInt32(per[:, 0].astype(np.int64).astype(np.uint32))
 
 
 def _zfail_by_complement(frags, zbuf, total, size, N, bits):

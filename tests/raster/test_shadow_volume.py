@@ -266,3 +266,49 @@ def test_transparent_layers_with_shadows_render():
             f = raster.render(sc, shadows=shadows, light_samples=8)
             assert np.isfinite(np.asarray(f.color)).all()
             assert 0.5 < np.asarray(f.lit).mean() < 1.0
+
+
+def _containment_cases(open_meshes):
+    """(scene, light batches): a camera outside every volume, inside one and
+    inside two (two boxes in a row before a low light), open / non-manifold
+    sheets, a light inside a closed mesh, a directional light."""
+    row = scene({"ground": {**GROUND, "to_world": T().rotate([1, 0, 0], -90).scale(8)},
+                 "a": {"type": "cube", "to_world": T().translate([0, 0.6, 0]).scale(0.5), "bsdf": diffuse((0.8,) * 3)},
+                 "b": {"type": "cube", "to_world": T().translate([1.6, 0.6, 0.1]).scale(0.4), "bsdf": diffuse((0.5,) * 3)}},
+                sensor(origin=(-2.5, 0.55, 0.05), target=(0, 0.6, 0), res=(96, 72), spp=1))
+    cage = scene({"ground": GROUND,
+                  "cage": {"type": "cube", "to_world": T().translate([0, 0.8, 0]).scale(0.4),
+                           "bsdf": diffuse((0.5,) * 3)}},
+                 sensor(origin=(0.5, 5.0, 4.0), target=(0, 0, 0), res=(64, 48), spp=1))
+    low = [sv.HardLight.point((4.0, 0.6, 0.05)), sv.HardLight.point((3.0, 1.2, 0.2))]
+    return [(row, [[low[0]], [low[1]], low]),
+            (open_meshes[0], [[sv.HardLight.point((-1.2, 0.5, 0.1)), sv.HardLight.point((2.0, 2.5, 2.0))]]),
+            (cage, [[sv.HardLight.point((0.0, 0.8, 0.0))]]),
+            (boxes(res=(64, 48)), [[sv.HardLight.directional(SUN)], [sv.HardLight.point((1, 3, 1.5))]])]
+
+
+def test_near_plane_containment_equals_the_rasterized_count(open_meshes):
+    """Depth fail by complement needs, per light, the number of volumes that
+    contain the visible near plane: the analytic segment tests must give the
+    signed count the rasterizer finds along an eye ray."""
+    seen = set()
+    for sc, batches in _containment_cases(open_meshes):
+        data = raster.scene.load(sc)
+        cam = data.camera
+        target = Target(cam.width, cam.height, 1)
+        c = cam.opaque()
+        for ls in batches:
+            vol = sv.build(data, ls, caps=True)
+            h, _, _ = sv._volume_inputs(vol, cam, target, c)
+            finite = mi.Bool(True)
+            for v in h:
+                for x in v:
+                    finite &= dr.isfinite(x)
+            if sv._cuts_near_rectangle(h, cam, target, c, sv._clip_planes(cam, target, c)[0], finite):
+                continue
+            ours = sv._near_plane_containment(vol, ls, cam, target)
+            assert ours is not None
+            ref = np.asarray(sv._corner_crossings(vol, cam, target, len(ls)))
+            assert np.array_equal(np.asarray(ours), ref)
+            seen |= set(ref.tolist())
+    assert {0, 1, 2} <= seen
