@@ -11,8 +11,8 @@ Rows:
 * ``volume <m> mask``: depth pass + stencil mask of one light (m = zpass,
   zfail).  Ours: raster.render.geometry_pass + raster.shadow_volume.mask,
   which finds the silhouette and builds the volume every call, culls
-  sheets whose volume holds no visible sample, clips the volume at the
-  farthest visible depth and counts depth fail from its depth-passing
+  sheets whose volume holds no visible sample, skips row spans behind the
+  visible samples (raster.hiz) and counts depth fail from its depth-passing
   fragments (the same stencil at every visible sample as the literal passes);
   GL: ``Renderer.stencil`` with the same volume prebuilt once on the CPU
   (ours builds it, GL does not, in its favour), literal passes.

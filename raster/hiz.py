@@ -33,14 +33,17 @@ _INF_BITS = 0x7F800000  # +inf as float bits: no fragment stored, every fragment
 @dataclass
 class HiZ:
     """Per (grid row, block): the largest stored depth's float bits (UInt32;
-    +inf where a sample of the block holds no fragment)."""
+    +inf where a sample of the block holds no fragment, unless built without
+    ``background``: then 0 for such samples)."""
     zmax: mi.UInt32
     blocks: int         # blocks per row
     width: int          # samples per row
 
 
-def build(zbuf: mi.UInt64, target) -> HiZ:
-    """Block maxima of the depth buffer ``zbuf`` on ``target`` (one kernel)."""
+def build(zbuf: mi.UInt64, target, *, background: bool = True) -> HiZ:
+    """Block maxima of the depth buffer ``zbuf`` on ``target`` (one kernel).
+    ``background`` False: samples that hold no fragment are of no interest
+    (a pass whose result there is unspecified) and do not keep a span."""
     W, H = target.grid_w, target.grid_h
     nb = (W + BLOCK - 1) // BLOCK
     i = dr.arange(mi.UInt32, H * nb * BLOCK)
@@ -48,7 +51,7 @@ def build(zbuf: mi.UInt64, target) -> HiZ:
     gx = i - gy * (nb * BLOCK)
     key = dr.gather(mi.UInt64, zbuf, target.sample_index(dr.minimum(gx, W - 1), gy))
     # stored depths are positive floats: their bits order as the floats do
-    bits = dr.select(key != mi.UInt64(_rasterize.EMPTY), mi.UInt32(key >> 32), _INF_BITS)
+    bits = dr.select(key != mi.UInt64(_rasterize.EMPTY), mi.UInt32(key >> 32), _INF_BITS if background else 0)
     return HiZ(dr.block_reduce(dr.ReduceOp.Max, bits, BLOCK), nb, W)
 
 

@@ -440,7 +440,9 @@ def _hisect(u, du, w, dw):
     return [dr.fma(w[i] - u[i], t, u[i]) for i in range(4)]
 
 
-def _hclip_plane(v0, v1, v2, tri, pl):
+def _hclip_plane(v0, v1, v2, tri, pl, keep=None):
+    """Triangles (homogeneous corners) clipped to the half space ``pl`` >= 0:
+    0, 1 or 2 triangles each (``keep`` False: none), ids carried in ``tri``."""
     d0, d1, d2 = _hdist(pl, v0), _hdist(pl, v1), _hdist(pl, v2)
     i0, i1, i2 = d0 >= 0, d1 >= 0, d2 >= 0
     n_in = mi.UInt32(i0) + mi.UInt32(i1) + mi.UInt32(i2)
@@ -460,6 +462,8 @@ def _hclip_plane(v0, v1, v2, tri, pl):
     xr = [dr.select(one, xr1[i], xr2[i]) for i in range(4)]
     all_in = n_in == 3
     count = mi.UInt32(dr.select(all_in, 1, dr.select(n_in == 2, 2, dr.select(one, 1, 0))))
+    if keep is not None:
+        count = dr.select(keep, count, 0)
     a0 = [dr.select(all_in, v0[i], dr.select(one, p[i], xq[i])) for i in range(4)]
     a1 = [dr.select(all_in, v1[i], dr.select(one, xq[i], q[i])) for i in range(4)]
     a2 = [dr.select(all_in, v2[i], dr.select(one, xr[i], r[i])) for i in range(4)]
@@ -571,72 +575,56 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     n = dr.width(h[0][0])
     if n == 0:
         return rasterize._empty()
-    ids = dr.arange(mi.UInt32, n)
     pa, pb, pe = planes
-    dr.eval(pa, pb, pe)
-    # only triangles straddling a plane go through the clipper
     pls = _clip_planes(camera, target, c) + list(extra_planes)
-    inside_all = mi.Bool(True)
-    outside_any = mi.Bool(False)
-    for pl in pls:
-        d = [_hdist(pl, v) for v in h]
-        inside_all &= (d[0] >= 0) & (d[1] >= 0) & (d[2] >= 0)
-        outside_any |= (d[0] < 0) & (d[1] < 0) & (d[2] < 0)
     finite = mi.Bool(True)
     for v in h:
         for x in v:
             finite &= dr.isfinite(x)
-    inside_all &= finite
-    straddle = ~inside_all & ~outside_any & finite
-    # kept finite corners within the rasterizer's far plane (1e30, see
-    # _identity_camera): then its clipper would pass every triangle unchanged
+    # Per triangle: dropped (outside some plane, or not finite); per plane, does
+    # it straddle it; one more counter: a kept finite corner beyond the
+    # rasterizer's far plane (1e30, see _identity_camera), which would need its
+    # clipper.  One kernel and one read-back for all of them.
+    drop = ~finite
+    hits = dr.zeros(mi.UInt32, len(pls) + 1)
+    for j, pl in enumerate(pls):
+        d = [_hdist(pl, v) for v in h]
+        inside = (d[0] >= 0) & (d[1] >= 0) & (d[2] >= 0)
+        outside = (d[0] < 0) & (d[1] < 0) & (d[2] < 0)
+        drop |= outside
+        dr.scatter_reduce(dr.ReduceOp.Add, hits, mi.UInt32(1), j, ~inside & ~outside & finite)
     far = mi.Bool(False)
     for v in h:
         far |= (v[3] > 0) & ~(v[2] <= _FAR * (1.0 - 1e-6))
-    far &= inside_all
-    dr.eval(inside_all, straddle, far)
-    skip_clipper = not bool(dr.any(far)[0])
+    dr.scatter_reduce(dr.ReduceOp.Add, hits, mi.UInt32(1), len(pls), far & ~drop)
+    dr.eval(drop, pa, pb, pe)
+    counts = hits.numpy()
     if info is not None:
         info["near_cut"] = _cuts_near_rectangle(h, camera, target, c, pls[0], finite)
-    keep = dr.compress(inside_all)
-    cut = dr.compress(straddle)
-    zq = max(2.0 * camera.near, 1.0)
-    g = lambda v, idx: [dr.gather(mi.Float, x, idx) for x in v]
-    q, tris = [], []
-    if dr.width(keep):
-        kv = [g(v, keep) for v in h]
-        # finite vertices keep the depth pass's exact camera coordinates
-        q.append([dr.select(v[3] > 0, mi.Point3f(v[0], v[1], v[2]), _proxy(v, zq)) for v in kv])
-        tris.append(dr.gather(mi.UInt32, ids, keep))
-    if dr.width(cut):
-        cv = [g(v, cut) for v in h]
-        ct = dr.gather(mi.UInt32, ids, cut)
-        # planes some straddling triangle reaches across (one host sync for all)
-        crossing = [dr.any(dr.minimum(dr.minimum(_hdist(pl, cv[0]), _hdist(pl, cv[1])), _hdist(pl, cv[2])) < 0)
-                    for pl in pls]
-        dr.eval(crossing)
-        for pl, cross in zip(pls, crossing):
-            if dr.width(ct) == 0:
-                break
-            if not bool(cross[0]):
-                continue
-            a0, a1, a2, ct = _hclip_plane(cv[0], cv[1], cv[2], ct, pl)
-            cv = [a0, a1, a2]
-        if dr.width(ct):
-            q.append([_proxy(v, zq) for v in cv])
-            tris.append(ct)
-    if not tris:
-        return rasterize._empty()
-    if len(q) > 1:
-        Q = [mi.Point3f(*[dr.concat([q[0][k][i], q[1][k][i]]) for i in range(3)]) for k in range(3)]
-        tri = dr.concat(tris)
+    crossed = [pl for pl, k in zip(pls, counts[:-1]) if k > 0]
+    tri = dr.arange(mi.UInt32, n)
+    if crossed:
+        # every triangle through the first crossed plane (the dropped ones yield
+        # nothing), the survivors through the next ones
+        v = h
+        for pl in crossed:
+            v0, v1, v2, tri = _hclip_plane(v[0], v[1], v[2], tri, pl, keep=~drop if v is h else None)
+            v = [v0, v1, v2]
+            if dr.width(tri) == 0:
+                return rasterize._empty()
     else:
-        Q, tri = q[0], tris[0]
+        tri = dr.compress(~drop)
+        if dr.width(tri) == 0:
+            return rasterize._empty()
+        v = [[dr.gather(mi.Float, x, tri) for x in vk] for vk in h]
+    zq = max(2.0 * camera.near, 1.0)
+    # unclipped finite corners keep the depth pass's exact camera coordinates
+    Q = [dr.select(vk[3] == 1.0, mi.Point3f(vk[0], vk[1], vk[2]), _proxy(vk, zq)) for vk in v]
     cam_id = _identity_camera(camera)
     # planes and offsets go by position in the rasterizer's input; fragments report our ids
     planes = tuple(dr.gather(mi.Float, x, tri) for x in (pa, pb, pe))
     offsets = None if depth_offset is None else dr.gather(mi.UInt32, depth_offset, tri)
-    if skip_clipper:
+    if counts[-1] == 0:
         # every corner is inside the rasterizer's planes (ours lie inside them)
         return rasterize.fragments_clipped(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
                                            depth_offset=offsets, c=cam_id.opaque(), hiz=hiz)
@@ -690,12 +678,12 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
 
     The stencil equals GL's at every visible sample (where nothing is visible
     it is left unspecified).  With ``shortcut`` (default) the work is cut
-    without changing those values: volume polygons are clipped at the depth of
-    the farthest visible sample (a depth bound: beyond it they pass nowhere
-    that is visible), and depth fail counts the depth-passing fragments
-    instead of the failing ones (:func:`_zfail_by_complement`) unless a volume
-    cuts the visible part of the near plane; ``shortcut=False`` draws the
-    lecture's passes literally."""
+    without changing those values: depth fail counts the depth-passing
+    fragments instead of the failing ones (:func:`_zfail_by_complement`)
+    unless a volume cuts the visible part of the near plane, and where only
+    depth-passing fragments count, row spans behind every visible sample they
+    cover are not generated (:mod:`raster.hiz`) and volumes behind idle sheets
+    are clipped away; ``shortcut=False`` draws the lecture's passes literally."""
     state = states(method, bits)
     c = c or data.camera.opaque()
     cam = data.camera
@@ -711,21 +699,21 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
         st = _stencil.clear(size * N)
         return Mask(st, st != 0, 0)
     h, planes, offsets = _volume_inputs(vol, cam, target, c, face_offsets)
-    bound = [(0.0, 0.0, -1.0, dr.opaque(mi.Float, zmax * (1.0 + 1e-5)))] + behind
     complement = False
-    if not shortcut:
-        extra = []
-    elif method == "zfail":
+    if shortcut and method == "zfail":
         finite = mi.Bool(True)
         for v in h:
             for x in v:
                 finite &= dr.isfinite(x)
         complement = not _cuts_near_rectangle(h, cam, target, c, _clip_planes(cam, target, c)[0], finite)
-        extra = bound if complement else []
-    else:
-        extra = bound
-    # only depth-passing fragments count, unless depth fail is drawn literally
-    hiz = _hiz.build(zbuf, target) if shortcut and (method != "zfail" or complement) else None
+    # Only depth-passing fragments count (unless depth fail is drawn literally):
+    # the row spans behind the visible samples are dropped (raster.hiz, blocks
+    # of background only included: the stencil there is unspecified), and the
+    # volumes behind idle sheets are clipped away.  (Clipping at the farthest
+    # visible depth as well made more, smaller triangles than it saved.)
+    counting_passes = shortcut and (method != "zfail" or complement)
+    hiz = _hiz.build(zbuf, target, background=False) if counting_passes else None
+    extra = behind if counting_passes else []
     frags = rasterize_homogeneous(h, planes, cam, target, c, offsets, extra_planes=extra, hiz=hiz)
     if N > 1 and len(frags):
         # one stencil (and a copy of the depth buffer) per light
@@ -842,10 +830,10 @@ def _zfail_by_complement(frags, zbuf, total, size, N, bits):
     surface a whole number of times, and the signed sum over *all* its
     crossings (back +1, front -1) is the number of volumes containing the near
     plane there, the same for every sample (``total``, per light, from
-    :func:`_corner_crossings`).  Hence sum over failing = total - sum over
-    passing, exactly (in wrapping UInt32, then masked to ``bits``, as GL's
-    INCR_WRAP / DECR_WRAP give).  Passing fragments lie in front of the
-    farthest visible sample, so the fragments behind it need not be drawn."""
+    :func:`_near_plane_containment`, :func:`_corner_crossings`).  Hence sum
+    over failing = total - sum over passing, exactly (in wrapping UInt32, then
+    masked to ``bits``, as GL's INCR_WRAP / DECR_WRAP give), and fragments
+    that fail need not be drawn."""
     count = dr.zeros(mi.UInt32, size * N)
     if len(frags):
         stored = rasterize.depth_of(zbuf, frags.sample)
