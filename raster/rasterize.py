@@ -202,25 +202,26 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
 
 
 def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, depth_offset=None,
-                      c=None, hiz=None) -> Fragments:
+                      c=None, hiz=None, materialize: bool = True) -> Fragments:
     """:func:`fragments` of camera-space triangles already inside the clip
     planes of ``camera`` (:func:`raster.clip.planes`, finite corners): no
     world-to-camera copy and no clipper pass.  ``hiz`` (:class:`raster.hiz.HiZ`
     of the depth buffer the fragments will be tested against, optional): drop
     the row spans whose every fragment fails the depth test ``less`` there
     (for consumers that count depth-passing fragments only; ignored with
-    ``depth_offset``)."""
+    ``depth_offset``); ``materialize`` False: the stream is left symbolic, for
+    a single consumer that scatters from it with atomics (a depth map)."""
     c = c or camera.opaque()
     T = dr.width(c0[0])
     facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
     dr.eval(c0, c1, c2, *planes)
     return _rasterize_clipped(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target, None, None, tuple(planes),
                               facing_sign, c, tri, depth_offset, lazy_tri=True,
-                              hiz=hiz if depth_offset is None else None)
+                              hiz=hiz if depth_offset is None else None, materialize=materialize)
 
 
 def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c,
-                       user_tri=None, depth_offset=None, lazy_tri=False, hiz=None):
+                       user_tri=None, depth_offset=None, lazy_tri=False, hiz=None, materialize=True):
     S = float(SUBPIXEL)
     half = S / 2
     W, H = target.grid_w, target.grid_h
@@ -316,7 +317,10 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
     frags = Fragments(sample=target.sample_index(gx, gyf), tri=tid, depth=depth,
                       front=dr.gather(mi.Bool, front, tri_local))
     # Materialize the stream: consumers (depth test, stencil counts) scatter
-    # from it, and an atomic scatter fused into this kernel runs 2x slower.
+    # from it, several of them may read it, and a per-thread-copy scatter
+    # fused into this kernel runs slower (an atomic one fused runs faster).
+    if not materialize:
+        return frags
     if lazy_tri:
         # ids left symbolic (gathers from evaluated arrays): computed only by
         # a consumer that reads them (the stencil counts do not)
@@ -338,6 +342,19 @@ def clear_depth(target: Target) -> mi.UInt64:
     return dr.full(mi.UInt64, EMPTY, target.size)
 
 
+def buffer_reduce_mode(op: dr.ReduceOp) -> dr.ReduceMode:
+    """How to compile a scatter-reduction of fragments into a per-sample buffer
+    (few fragments per sample: little contention).  Measured on the LLVM
+    backend (512^2 and 1024^2 buffers, 90k to 1.1M fragments): atomic adds
+    beat Dr.Jit's default (a per-thread copy of the buffer, reduced
+    afterwards) at 1 and 2 threads; an atomic min (a compare-and-swap loop)
+    loses to it on one thread and wins on several, where the copies cost
+    more than the contention saved."""
+    if op == dr.ReduceOp.Add or dr.thread_count() > 1:
+        return dr.ReduceMode.Direct
+    return dr.ReduceMode.Auto
+
+
 def depth_keys(frags: Fragments) -> mi.UInt64:
     bits = dr.reinterpret_array(mi.UInt32, frags.depth)
     return (mi.UInt64(bits) << 32) | mi.UInt64(frags.tri)
@@ -354,7 +371,8 @@ def depth_test(frags: Fragments, zbuf: mi.UInt64, active=None) -> mi.UInt64:
     if active is not None:
         valid &= active
     # Scatters are copy-on-write in Dr.Jit: the caller's zbuf stays as it was.
-    dr.scatter_reduce(dr.ReduceOp.Min, out, depth_keys(frags), frags.sample, valid)
+    dr.scatter_reduce(dr.ReduceOp.Min, out, depth_keys(frags), frags.sample, valid,
+                      mode=buffer_reduce_mode(dr.ReduceOp.Min))
     dr.eval(out)
     return out
 

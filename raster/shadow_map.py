@@ -198,7 +198,9 @@ def _render_view(v, keep, camera, res, back_faces, ortho=None):
     pc = [camera.to_camera(q, c) for q in v]
     planes = rasterize.depth_planes(pc[0], pc[1], pc[2], camera, target, c)
     one = dr.full(mi.Float, 1.0, dr.width(pc[0][0]))
-    frags = _sv.rasterize_homogeneous([[q[0], q[1], q[2], one] for q in pc], planes, camera, target, c)
+    # the stream stays symbolic: its one consumer is the scatter below
+    frags = _sv.rasterize_homogeneous([[q[0], q[1], q[2], one] for q in pc], planes, camera, target, c,
+                                      materialize=False)
     active = None
     if len(frags):
         if keep is not None:
@@ -211,7 +213,8 @@ def _render_view(v, keep, camera, res, back_faces, ortho=None):
     if len(frags):
         ok = (frags.depth > 0) & dr.isfinite(frags.depth)
         ok = ok if active is None else ok & active
-        dr.scatter_reduce(dr.ReduceOp.Min, zb, dr.reinterpret_array(mi.UInt32, frags.depth), frags.sample, ok)
+        dr.scatter_reduce(dr.ReduceOp.Min, zb, dr.reinterpret_array(mi.UInt32, frags.depth), frags.sample, ok,
+                          mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Min))
     z = dr.reinterpret_array(mi.Float, zb)
     if ortho is not None:
         z = dr.select(dr.isfinite(z), float(ortho[2]) - dr.rcp(z), dr.inf)

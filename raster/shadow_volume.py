@@ -560,7 +560,7 @@ def _volume_inputs(vol, camera, target, c, face_offsets=None):
 
 
 def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, info=None, extra_planes=(),
-                          hiz=None):
+                          hiz=None, materialize: bool = True):
     """Fragments of triangles with homogeneous camera-space corners ``h`` (three
     lists [x, y, z, w], w = 1 for points, 0 for directions), each with its depth
     plane ``planes`` (:func:`raster.rasterize.depth_planes`) and optional
@@ -570,7 +570,8 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     dict, optional) receives ``near_cut``: some triangle reaches behind the
     near plane; ``extra_planes``: more (a, b, c, d) half spaces to clip against;
     ``hiz``: see :func:`raster.rasterize.fragments` (for passes that count
-    depth-passing fragments only)."""
+    depth-passing fragments only); ``materialize``: see
+    :func:`raster.rasterize.fragments_clipped`."""
     c = c or camera.opaque()
     n = dr.width(h[0][0])
     if n == 0:
@@ -627,7 +628,8 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     if counts[-1] == 0:
         # every corner is inside the rasterizer's planes (ours lie inside them)
         return rasterize.fragments_clipped(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
-                                           depth_offset=offsets, c=cam_id.opaque(), hiz=hiz)
+                                           depth_offset=offsets, c=cam_id.opaque(), hiz=hiz,
+                                           materialize=materialize)
     return rasterize.fragments(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
                                depth_offset=offsets, c=cam_id.opaque(), hiz=hiz)
 
@@ -839,7 +841,8 @@ def _zfail_by_complement(frags, zbuf, total, size, N, bits):
         stored = rasterize.depth_of(zbuf, frags.sample)
         passing = frags.depth < stored
         delta = dr.select(frags.front, mi.UInt32(0xFFFFFFFF), mi.UInt32(1))
-        dr.scatter_reduce(dr.ReduceOp.Add, count, delta, frags.sample, passing)
+        dr.scatter_reduce(dr.ReduceOp.Add, count, delta, frags.sample, passing,
+                          mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Add))
     base = dr.gather(mi.UInt32, total, dr.arange(mi.UInt32, size * N) // size)
     st = (base - count) & mi.UInt32((1 << bits) - 1 if bits < 32 else 0xFFFFFFFF)
     dr.eval(st)
