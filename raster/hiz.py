@@ -55,6 +55,16 @@ def build(zbuf: mi.UInt64, target, *, background: bool = True) -> HiZ:
     return HiZ(dr.block_reduce(dr.ReduceOp.Max, bits, BLOCK), nb, W)
 
 
+def from_sample_bits(bits: mi.UInt32, target) -> HiZ | None:
+    """The block maxima straight from per-sample depth bits in sample order
+    (0 where nothing is stored: as ``build(background=False)``), when that
+    order is the grid's (one sample per pixel, rows a whole number of
+    blocks); else None."""
+    if target.n != 1 or target.grid_w % BLOCK:
+        return None
+    return HiZ(dr.block_reduce(dr.ReduceOp.Max, bits, BLOCK), target.grid_w // BLOCK, target.grid_w)
+
+
 def span_fails(hiz: HiZ, gy, lo, hi, pa, pb, pe):
     """Bool per row span: every sample ``lo..hi`` (Int32 columns, inclusive) of
     grid row ``gy`` holds a fragment of the triangle with depth plane

@@ -691,7 +691,7 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
     cam = data.camera
     N = 1 if isinstance(lights, HardLight) else len(lights)
     size = target.size
-    zmax, idle, behind = _depth_bound_and_idle(data, target, zbuf, lights, c, planes=True)
+    zmax, idle, behind, hz = _depth_bound_and_idle(data, target, zbuf, lights, c, planes=True)
     if not zmax > 0:
         st = _stencil.clear(size * N)
         return Mask(st, st != 0, 0)
@@ -714,7 +714,7 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
     # volumes behind idle sheets are clipped away.  (Clipping at the farthest
     # visible depth as well made more, smaller triangles than it saved.)
     counting_passes = shortcut and (method != "zfail" or complement)
-    hiz = _hiz.build(zbuf, target, background=False) if counting_passes else None
+    hiz = (hz or _hiz.build(zbuf, target, background=False)) if counting_passes else None
     extra = behind if counting_passes else []
     frags = rasterize_homogeneous(h, planes, cam, target, c, offsets, extra_planes=extra, hiz=hiz)
     if N > 1 and len(frags):
@@ -860,7 +860,9 @@ def idle_sheets(data, target, zbuf, lights, c=None):
 def _depth_bound_and_idle(data, target, zbuf, lights, c=None, planes=False):
     """(farthest visible camera-space z, or 0 when nothing is visible;
     :func:`idle_sheets`) from one kernel over the depth buffer and one
-    reduction each (one host sync).  With ``planes``, also the clip planes
+    reduction each (one host sync).  With ``planes``, also the
+    :class:`raster.hiz.HiZ` of the buffer (without background; None where
+    :func:`raster.hiz.from_sample_bits` cannot make it) and the clip planes
     (homogeneous camera space) of the idle sheets the eye is on the lights'
     side of: every visible point is on that side too (up to ``eps``), so along
     an eye ray the volume behind the sheet (by more than ``2 eps``) lies
@@ -904,8 +906,11 @@ def _depth_bound_and_idle(data, target, zbuf, lights, c=None, planes=False):
             dist = dr.fma(zv, dr.fma(al, X, dr.fma(be, Y, ga)), k0)
             cand.append((k, n, off, sd))
             flags.append(valid & (dist < -eps))
-    dr.eval(zbits, *flags)
-    zmax_bits = dr.max(zbits)
+    # the block maxima of raster.hiz come from the same bits (a pass over the
+    # buffer saved), and the farthest depth from them
+    hz = _hiz.from_sample_bits(zbits, target) if planes else None
+    dr.eval(zbits if hz is None else hz.zmax, *flags)
+    zmax_bits = dr.max(zbits if hz is None else hz.zmax)
     below = [dr.any(f) for f in flags]
     dr.eval(zmax_bits, *below)
     zmax = float(dr.reinterpret_array(mi.Float, zmax_bits)[0])
@@ -922,4 +927,4 @@ def _depth_bound_and_idle(data, target, zbuf, lights, c=None, planes=False):
         a = sd * (Rn.T @ np.asarray(n, np.float64))
         dd = sd * (float(np.dot(n, eye)) - off) + 2 * eps
         behind.append(tuple(dr.opaque(mi.Float, float(x)) for x in (a[0], a[1], a[2], dd)))
-    return zmax, idle, behind
+    return zmax, idle, behind, hz

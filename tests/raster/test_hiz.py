@@ -80,3 +80,23 @@ def test_masks_on_a_supersampled_odd_grid_equal_the_literal_draws():
             sa, sb = np.asarray(a.stencil)[seen], np.asarray(b.stencil)[seen]
             assert np.array_equal(sa, sb), (method, (sa != sb).sum())
             assert (sb != 0).sum() > 200
+
+
+def test_block_maxima_from_sample_bits_equal_the_built_ones():
+    sc = scene({"ground": GROUND,
+                "box": {"type": "cube", "to_world": T().translate([0, 0.6, 0]).scale(0.5), "bsdf": diffuse((0.5,) * 3)}},
+               sensor(res=(64, 40), spp=1))
+    data = raster.scene.load(sc)
+    for n in (1, 2):
+        target = Target(data.camera.width, data.camera.height, n)
+        _, zbuf = _render.geometry_pass(data, target, c=data.camera.opaque())
+        valid, _, _ = rasterize.resolve(zbuf)
+        bits = dr.select(valid, mi.UInt32(zbuf >> 32), 0)
+        fast = hiz.from_sample_bits(bits, target)
+        if n == 2:
+            assert fast is None                     # samples are pixel-major, not rows
+            continue
+        ref = hiz.build(zbuf, target, background=False)
+        assert fast.blocks == ref.blocks == 4
+        assert np.array_equal(np.asarray(fast.zmax), np.asarray(ref.zmax))
+        assert np.asarray(ref.zmax).max() > 0 and (np.asarray(ref.zmax) == 0).any()
