@@ -165,7 +165,7 @@ def depth_planes(c0, c1, c2, camera, target: Target, c=None):
 
 
 def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=None,
-              planes=None, depth_offset=None, c=None, hiz=None) -> Fragments:
+              planes=None, depth_offset=None, c=None, hiz=None, drop_facing=None) -> Fragments:
     """Rasterize world-space triangles (corners ``v0, v1, v2``: mi.Point3f) for
     ``camera`` on ``target``; returns every fragment (no depth test).
 
@@ -182,6 +182,9 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
                  tested against: drop row spans whose every fragment fails the
                  depth test ``less`` there (for consumers that count only passing
                  fragments; ignored with ``depth_offset``)
+    ``drop_facing`` Int32 per triangle: 1 drops it where wound away from the eye,
+                 -1 where wound towards it (before ``flip``), 0 keeps it
+                 (:mod:`raster.backface`)
     ============ ====================================================================
     """
     if cull not in (None, "back", "front"):
@@ -198,7 +201,8 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
     k0, k1, k2, ktri = _clip.clip(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target.grid_w,
                                   target.grid_h, target.n, c)
     return _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, (pa, pb, pe), facing_sign, c,
-                              tri, depth_offset, hiz=hiz if depth_offset is None else None)
+                              tri, depth_offset, hiz=hiz if depth_offset is None else None,
+                              drop_facing=drop_facing)
 
 
 def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, depth_offset=None,
@@ -221,7 +225,8 @@ def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, d
 
 
 def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c,
-                       user_tri=None, depth_offset=None, lazy_tri=False, hiz=None, materialize=True):
+                       user_tri=None, depth_offset=None, lazy_tri=False, hiz=None, materialize=True,
+                       drop_facing=None):
     S = float(SUBPIXEL)
     half = S / 2
     W, H = target.grid_w, target.grid_h
@@ -239,9 +244,12 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
     # (x/z, y/z) -> (X, Y) preserves orientation iff ax*ay > 0; a triangle whose
     # normal faces the eye has negative area in (x/z, y/z) (camera looks along +z).
     front = (area * facing_sign) < 0
+    ok = dr.isfinite(area) & (area != 0)
+    if drop_facing is not None:
+        d = dr.gather(mi.Int32, drop_facing, ktri)
+        ok &= ~(((d == 1) & ~front) | ((d == -1) & front))
     if flip is not None:
         front ^= dr.gather(mi.Bool, flip, ktri)
-    ok = dr.isfinite(area) & (area != 0)
     if cull == "back":
         ok &= front
     elif cull == "front":

@@ -20,6 +20,7 @@ import numpy as np
 
 from mitsuba_plugins import ReliefError
 
+from . import backface as _backface
 from . import interpolate, rasterize
 from . import shading as _shading
 from . import scene as _scene
@@ -103,9 +104,11 @@ def part_offsets(data, priority) -> mi.UInt32 | None:
     return mi.UInt32([lv * PRIORITY_UNITS for lv in levels])
 
 
-def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, c=None):
+def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, c=None, hidden=False):
     """Rasterize every triangle of ``data``; returns (fragments, depth-tested zbuf).
-    ``priority``: see :func:`part_offsets` (surface-detail polygons, decals)."""
+    ``priority``: see :func:`part_offsets` (surface-detail polygons, decals);
+    ``hidden``: drop the faces of closed meshes that cannot be nearest
+    (:mod:`raster.backface`), for a depth buffer without the layers behind it."""
     P = data.positions
     f0, f1, f2 = data.faces
     v0 = dr.gather(mi.Point3f, P, f0)
@@ -114,8 +117,9 @@ def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, 
     flip = dr.gather(mi.Bool, data.part_flip, data.face_part)
     offsets = part_offsets(data, priority)
     offsets = None if offsets is None else dr.gather(mi.UInt32, offsets, data.face_part)
+    drop = _backface.drop_facing(data, data.camera, c) if hidden else None
     frags = rasterize.fragments(v0, v1, v2, data.camera, target, flip=flip, cull=cull,
-                                depth_offset=offsets, c=c)
+                                depth_offset=offsets, c=c, drop_facing=drop)
     zbuf = rasterize.clear_depth(target) if zbuf is None else zbuf
     return frags, rasterize.depth_test(frags, zbuf)
 
@@ -235,8 +239,10 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     target = Target.for_spp(cam.width, cam.height, spp)
     c = cam.opaque()
     H, W = cam.height, cam.width
+    layered = transparency is not None and _transparency.needed(data)
     if data.parts:
-        frags, zbuf = geometry_pass(data, target, cull=cull, priority=priority, c=c)
+        # the transparency passes read the layers behind the nearest surface
+        frags, zbuf = geometry_pass(data, target, cull=cull, priority=priority, c=c, hidden=not layered)
     else:
         frags, zbuf = None, rasterize.clear_depth(target)
     gb = gbuffer_pass(data, target, zbuf, c=c, differentials=texture_filter == "trilinear")
@@ -255,7 +261,7 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
                                             shadow_map=shadow_map, phong=phong, xtoon=xtoon,
                                             texture_filter=texture_filter, lighting=lighting)
     color = _reflection_map.apply(gb, data, color, reflections, mode=shading, cubemaps=cubemaps)
-    if transparency is not None and _transparency.needed(data):
+    if layered:
         color = _transparency.render_color(
             data, target, frags, method=transparency, layers=layers, mode=shading, c=c, zbuf=zbuf, gb=gb,
             color=color, phong=phong, xtoon=xtoon, visibility=visibility, texture_filter=texture_filter).color
