@@ -69,12 +69,8 @@ def _closed_on_grid(P, F, used, cell, shift) -> bool:
     W = W[(W[:, 0] != W[:, 1]) & (W[:, 1] != W[:, 2]) & (W[:, 2] != W[:, 0])]
     if len(W) == 0:
         return False
-    a, b = W.ravel(), W[:, [1, 2, 0]].ravel()
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    sign = np.where(a < b, 1, -1)
-    _, e = np.unique(np.stack([lo, hi], 1), axis=0, return_inverse=True)
-    e = e.ravel()
-    return bool(((np.bincount(e) == 2) & (np.bincount(e, weights=sign) == 0)).all())
+    from .shadow_volume import edge_table
+    return bool(edge_table(W.ravel(), W[:, [1, 2, 0]].ravel())[3].all())
 
 
 def _host_geometry(data):

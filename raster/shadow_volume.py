@@ -157,14 +157,8 @@ def topology(data) -> Topology:
     hf = np.repeat(np.arange(T), 3)
     ok = a != b                                                 # drop collapsed edges
     a, b, hf = a[ok], b[ok], hf[ok]
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    sign = np.where(a < b, 1, -1)
-    ekeys, he_edge = np.unique(np.stack([lo, hi], 1), axis=0, return_inverse=True)
-    he_edge = he_edge.ravel()
+    ekeys, he_edge, sign, edge_ok = edge_table(a, b)
     E = len(ekeys)
-    count = np.bincount(he_edge, minlength=E)
-    ssum = np.bincount(he_edge, weights=sign, minlength=E)
-    edge_ok = (count == 2) & (ssum == 0)
     nparts = len(data.parts)
     epart = fpart[hf]
     part_bad = np.zeros(nparts, bool)
@@ -179,6 +173,19 @@ def topology(data) -> Topology:
         part_closed=part_closed, edge_count=E, part_plane=part_plane)
     data.__dict__["_relief_topology"] = topo
     return topo
+
+
+def edge_table(a, b):
+    """Half-edges ``a -> b`` (welded vertex ids, numpy) -> (edge keys (E, 2) with
+    lower id first, edge of each half-edge, sign +1 where it runs lower to
+    higher, per edge: manifold, i.e. two half-edges of opposite sign)."""
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    sign = np.where(a < b, 1, -1)
+    ekeys, he_edge = np.unique(np.stack([lo, hi], 1), axis=0, return_inverse=True)
+    he_edge = he_edge.ravel()
+    count = np.bincount(he_edge, minlength=len(ekeys))
+    ssum = np.bincount(he_edge, weights=sign, minlength=len(ekeys))
+    return ekeys, he_edge, sign, (count == 2) & (ssum == 0)
 
 
 def _plane_of(P, F):
@@ -418,6 +425,15 @@ def _clip_planes(camera, target, c):
     return [(0.0, 0.0, 1.0, -near)] + _clip.border_planes(target.grid_w, target.grid_h, _clip.GUARD - 64, c)
 
 
+def _finite(h):
+    """Bool per triangle: every homogeneous coordinate of its corners ``h`` is finite."""
+    ok = mi.Bool(True)
+    for v in h:
+        for x in v:
+            ok &= dr.isfinite(x)
+    return ok
+
+
 def _hdist(pl, v):
     a, b, cz, d = pl
     out = v[2] * cz
@@ -578,10 +594,7 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
         return rasterize._empty()
     pa, pb, pe = planes
     pls = _clip_planes(camera, target, c) + list(extra_planes)
-    finite = mi.Bool(True)
-    for v in h:
-        for x in v:
-            finite &= dr.isfinite(x)
+    finite = _finite(h)
     # Per triangle: dropped (outside some plane, or not finite); per plane, does
     # it straddle it; one more counter: a kept finite corner beyond the
     # rasterizer's far plane (1e30, see _identity_camera), which would need its
@@ -703,11 +716,7 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
     h, planes, offsets = _volume_inputs(vol, cam, target, c, face_offsets)
     complement = False
     if shortcut and method == "zfail":
-        finite = mi.Bool(True)
-        for v in h:
-            for x in v:
-                finite &= dr.isfinite(x)
-        complement = not _cuts_near_rectangle(h, cam, target, c, _clip_planes(cam, target, c)[0], finite)
+        complement = not _cuts_near_rectangle(h, cam, target, c, _clip_planes(cam, target, c)[0], _finite(h))
     # Only depth-passing fragments count (unless depth fail is drawn literally):
     # the row spans behind the visible samples are dropped (raster.hiz, blocks
     # of background only included: the stencil there is unspecified), and the
@@ -779,34 +788,30 @@ def _near_plane_containment(vol, lights, camera, target):
         probes.append(M[:3, :3] @ d + M[:3, 3])
     probes = np.array(probes)
     K, n = len(probes), len(vol)
-    F64 = mi.Float64
     idx = dr.arange(mi.UInt32, n * K)
     tri, k = idx // K, idx % K
     cap = dr.gather(mi.UInt32, vol.kind, tri) == FRONT_CAP
-    g = lambda P: [F64(dr.gather(mi.Float, P[i], tri, cap)) for i in range(3)]
+    g = lambda P: mi.Point3d(dr.gather(mi.Point3f, P, tri, cap))
     a, b, cc = g(vol.p0), g(vol.p1), g(vol.p2)
-    p = [dr.gather(F64, F64(probes[:, i]), k) for i in range(3)]
+    p = mi.Point3d(*[dr.gather(mi.Float64, mi.Float64(probes[:, i]), k) for i in range(3)])
     light = dr.gather(mi.UInt32, vol.light, tri, cap)
-    L = [F64(dr.gather(mi.Float, Lv[i], light)) if N > 1 else F64(Lv[i]) for i in range(3)]
+    L = mi.Vector3d(dr.gather(mi.Point3f, Lv, light) if N > 1 else Lv)
     # point light: the segment p -> L (t in (0, 1)); directional: the ray p + t d (t > 0)
-    D = [L[i] - p[i] for i in range(3)] if kind == "point" else L
-    sub = lambda u, v: [u[i] - v[i] for i in range(3)]
-    dot = lambda u, v: u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-    cross = lambda u, v: [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
-    e1, e2 = sub(b, a), sub(cc, a)
-    q = cross(D, e2)
-    det = dot(e1, q)
+    D = mi.Vector3d(L - p) if kind == "point" else L
+    e1, e2 = b - a, cc - a
+    q = dr.cross(D, e2)
+    det = dr.dot(e1, q)
     inv = dr.rcp(det)
-    s_ = sub(p, a)
-    u = dot(s_, q) * inv
-    r = cross(s_, e1)
-    v = dot(D, r) * inv
-    t = dot(e2, r) * inv
+    s_ = p - a
+    u = dr.dot(s_, q) * inv
+    r = dr.cross(s_, e1)
+    v = dr.dot(D, r) * inv
+    t = dr.dot(e2, r) * inv
     w = 1.0 - u - v
     t_hi = 1.0 if kind == "point" else dr.inf
     hit = cap & (det != 0) & (u > 0) & (v > 0) & (w > 0) & (t > 0) & (t < t_hi)
     # orientation of the cap towards the light: its normal e1 x e2 against D
-    o = dr.select(dot(cross(e1, e2), D) > 0, 1, -1)
+    o = dr.select(dr.dot(dr.cross(e1, e2), D) > 0, 1, -1)
     near_edge = lambda x: dr.abs(x) < _UNSURE
     in_span = (u > -_UNSURE) & (v > -_UNSURE) & (w > -_UNSURE) & (t > -_UNSURE) & (t < t_hi + _UNSURE)
     unsure = cap & (det != 0) & in_span & (near_edge(u) | near_edge(v) | near_edge(w) | near_edge(t) |

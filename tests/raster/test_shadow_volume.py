@@ -300,11 +300,7 @@ def test_near_plane_containment_equals_the_rasterized_count(open_meshes):
         for ls in batches:
             vol = sv.build(data, ls, caps=True)
             h, _, _ = sv._volume_inputs(vol, cam, target, c)
-            finite = mi.Bool(True)
-            for v in h:
-                for x in v:
-                    finite &= dr.isfinite(x)
-            if sv._cuts_near_rectangle(h, cam, target, c, sv._clip_planes(cam, target, c)[0], finite):
+            if sv._cuts_near_rectangle(h, cam, target, c, sv._clip_planes(cam, target, c)[0], sv._finite(h)):
                 continue
             ours = sv._near_plane_containment(vol, ls, cam, target)
             assert ours is not None
