@@ -322,10 +322,48 @@ def _empty_volume():
     return Volume(z3, z3, z3, zf, zf, zf, zu, zu, (z3, z3, z3), zu)
 
 
+# Volumes kept per SceneData (least recently used first out), and the largest one kept.
+VOLUME_CACHE_ENTRIES = 4
+VOLUME_CACHE_MAX_TRIANGLES = 1 << 19
+
+
 def build(data, lights, *, caps: bool = True, exclude_parts=()) -> Volume:
     """The shadow volumes of every occluder of ``data`` for ``lights`` (a
     HardLight or a list of them, all point or all directional): side quads (two
-    triangles each) and, with ``caps``, front and back caps."""
+    triangles each) and, with ``caps``, front and back caps.
+
+    A volume depends on the geometry and the lights only, not on the camera:
+    like a game engine's precomputed volumes of static lights and static
+    geometry (Doom 3), it is kept on ``data`` for the same light positions,
+    ``caps`` and ``exclude_parts``, as long as ``data.positions`` and
+    ``data.faces`` are the same Dr.Jit variables (assigning new ones, also in
+    place, builds anew)."""
+    key, pins = _volume_key(data, lights, caps, exclude_parts)
+    cache = data.__dict__.setdefault("_relief_volumes", {})
+    hit = cache.pop(key, None)
+    if hit is not None:
+        cache[key] = hit                     # most recent last
+        return hit[1]
+    vol = _build(data, lights, caps=caps, exclude_parts=exclude_parts)
+    if len(vol) <= VOLUME_CACHE_MAX_TRIANGLES:
+        # the pinned arrays keep their variable ids from being reused
+        cache[key] = (pins, vol)
+        while len(cache) > VOLUME_CACHE_ENTRIES:
+            cache.pop(next(iter(cache)))
+    return vol
+
+
+def _volume_key(data, lights, caps, exclude_parts):
+    lights = [lights] if isinstance(lights, HardLight) else list(lights)
+    values = tuple((l.kind, *np.asarray(l.position if l.kind == "point" else l.direction, np.float64).tolist())
+                   for l in lights)
+    arrays = (*[data.positions[i] for i in range(3)], *data.faces)
+    ids = tuple(a.index for a in arrays)
+    pins = tuple(type(a)(a) for a in arrays)
+    return (values, bool(caps), tuple(sorted(set(int(k) for k in exclude_parts))), ids), pins
+
+
+def _build(data, lights, *, caps: bool = True, exclude_parts=()) -> Volume:
     topo = topology(data)
     if data.triangle_count == 0 or topo.edge_count == 0:
         return _empty_volume()

@@ -308,3 +308,34 @@ def test_near_plane_containment_equals_the_rasterized_count(open_meshes):
             assert np.array_equal(np.asarray(ours), ref)
             seen |= set(ref.tolist())
     assert {0, 1, 2} <= seen
+
+
+def test_volumes_are_kept_while_geometry_and_lights_stay(three_lights):
+    """raster.shadow_volume.build keeps a volume per light set on the scene
+    data, and builds anew when the positions change (here in place): moving
+    the boxes and the light by the same offset moves every finite corner by
+    it and leaves the directions to infinity as they were."""
+    data = raster.scene.load(three_lights)
+    bulb = sv.HardLight.point((1, 3, 1.5))
+    a = sv.build(data, bulb)
+    assert sv.build(data, sv.HardLight.point((1, 3, 1.5))) is a
+    assert sv.build(data, bulb, caps=False) is not a
+    for k in range(sv.VOLUME_CACHE_ENTRIES + 2):
+        sv.build(data, sv.HardLight.point((k, 3, 1)))
+    assert len(data.__dict__["_relief_volumes"]) == sv.VOLUME_CACHE_ENTRIES
+    a = sv.build(data, bulb)
+    shift = np.array([0.25, -0.5, 1.0])
+    P = data.positions
+    data.positions = mi.Point3f(P.x + shift[0], P.y + shift[1], P.z + shift[2])
+    assert sv.build(data, bulb) is not a                  # same light, new positions
+    b = sv.build(data, sv.HardLight.point(np.array([1, 3, 1.5]) + shift))
+    assert len(b) == len(a)
+    for pa, pb, w in ((a.p0, b.p0, a.w0), (a.p1, b.p1, a.w1), (a.p2, b.p2, a.w2)):
+        pa, pb, w = np.asarray(pa), np.asarray(pb), np.asarray(w)
+        expect = pa + np.where(w[None, :] == 1, shift[:, None], 0.0)
+        assert np.allclose(pb, expect, atol=1e-5)
+    # the shifted scene's own volume, built afresh, is the same
+    fresh = raster.scene.load(three_lights)
+    fresh.positions = mi.Point3f(*[fresh.positions[i] + float(shift[i]) for i in range(3)])
+    c = sv.build(fresh, sv.HardLight.point(np.array([1, 3, 1.5]) + shift))
+    assert np.array_equal(np.asarray(c.p0), np.asarray(b.p0))
