@@ -89,18 +89,22 @@ def drop_facing(data, camera, c=None) -> mi.Int32 | None:
     """Int32 per face for :func:`raster.rasterize.fragments` (``drop_facing``):
     1 drops the face when wound away from the eye, -1 when wound towards it
     (a part wound inwards), 0 keeps it; None when no part qualifies.  The
-    near-plane test runs on the host (static positions, no device sync)."""
+    near-plane test runs on the host (static positions, no device sync).
+    ``camera`` None: an eye at infinity (an orthographic view), outside
+    every mesh, with no near plane to cut one open."""
     orient = orientation(data)
     if not orient.any():
         return None
-    P, vpart = _host_geometry(data)
-    M = np.asarray(camera.to_world, np.float64)
-    z = (P - M[:3, 3]) @ M[:3, 2]
-    near = camera.near * (1.0 + 1e-3)
-    close = np.zeros(len(data.parts), bool)
-    used = vpart >= 0
-    np.logical_or.at(close, vpart[used], ~(z[used] > near))
-    ok = (orient != 0) & ~close
+    ok = orient != 0
+    if camera is not None:
+        P, vpart = _host_geometry(data)
+        M = np.asarray(camera.to_world, np.float64)
+        z = (P - M[:3, 3]) @ M[:3, 2]
+        near = camera.near * (1.0 + 1e-3)
+        close = np.zeros(len(data.parts), bool)
+        used = vpart >= 0
+        np.logical_or.at(close, vpart[used], ~(z[used] > near))
+        ok &= ~close
     if not ok.any():
         return None
     return dr.gather(mi.Int32, mi.Int32(np.where(ok, orient, 0).astype(np.int32)), data.face_part)

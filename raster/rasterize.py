@@ -206,7 +206,7 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
 
 
 def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, depth_offset=None,
-                      c=None, hiz=None, materialize: bool = True) -> Fragments:
+                      c=None, hiz=None, materialize: bool = True, drop_facing=None) -> Fragments:
     """:func:`fragments` of camera-space triangles already inside the clip
     planes of ``camera`` (:func:`raster.clip.planes`, finite corners): no
     world-to-camera copy and no clipper pass.  ``hiz`` (:class:`raster.hiz.HiZ`
@@ -214,14 +214,16 @@ def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, d
     the row spans whose every fragment fails the depth test ``less`` there
     (for consumers that count depth-passing fragments only; ignored with
     ``depth_offset``); ``materialize`` False: the stream is left symbolic, for
-    a single consumer that scatters from it with atomics (a depth map)."""
+    a single consumer that scatters from it with atomics (a depth map);
+    ``drop_facing``: see :func:`fragments` (per input triangle)."""
     c = c or camera.opaque()
     T = dr.width(c0[0])
     facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
     dr.eval(c0, c1, c2, *planes)
     return _rasterize_clipped(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target, None, None, tuple(planes),
                               facing_sign, c, tri, depth_offset, lazy_tri=True,
-                              hiz=hiz if depth_offset is None else None, materialize=materialize)
+                              hiz=hiz if depth_offset is None else None, materialize=materialize,
+                              drop_facing=drop_facing)
 
 
 def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c,

@@ -51,6 +51,7 @@ import numpy as np
 
 from mitsuba_plugins import ReliefError
 
+from . import backface as _backface
 from . import rasterize
 from . import reflection
 from . import shadow_volume as _sv
@@ -111,14 +112,35 @@ class View:
 
 @dataclass
 class ShadowMap:
-    """Depth maps of one light: ``depth`` Float, resolution^2 per view (camera z,
-    or distance along the light for the orthographic view; +inf where empty)."""
+    """Depth maps of one light, resolution^2 texels per view: ``bits`` UInt32,
+    the float bits the rasterizer stored (its camera z, +inf where empty);
+    :attr:`depth` the depth they stand for."""
     light: Light
     views: list
-    depth: mi.Float
+    bits: mi.UInt32
     resolution: int
     bias: float
     faces: list = field(default_factory=list)   # cube: view index per face or -1
+
+    @property
+    def depth(self) -> mi.Float:
+        """Float per texel: camera z, or the distance along the light for the
+        orthographic view; +inf where empty."""
+        n = self.resolution * self.resolution
+        if not self.views:
+            return dr.zeros(mi.Float, 0)
+        return dr.concat([_texel_depth(self, v, dr.arange(mi.UInt32, n) + v.offset) for v in self.views]) \
+            if len(self.views) > 1 else _texel_depth(self, self.views[0], dr.arange(mi.UInt32, n))
+
+
+def _texel_depth(smap, view, texel, active=True):
+    """Depth stored at ``texel`` of ``view`` (the map keeps the rasterizer's
+    bits: converting on lookup costs no pass over the map)."""
+    z = dr.reinterpret_array(mi.Float, dr.gather(mi.UInt32, smap.bits, texel, active))
+    if view.ortho is not None:
+        # the rasterizer's z is 1 / (C - d) (see the module docstring)
+        z = dr.select(dr.isfinite(z), dr.opaque(mi.Float, float(view.ortho[2])) - dr.rcp(z), dr.inf)
+    return z
 
 
 def scene_bounds(data):
@@ -179,9 +201,12 @@ def _triangles(data, exclude_parts):
     return v, keep
 
 
-def _render_view(v, keep, camera, res, back_faces, ortho=None):
+def _render_view(data, v, keep, camera, res, back_faces, ortho=None):
     target = Target(res, res, 1)
     c = camera.opaque()
+    # faces of closed meshes turned away from the light never hold the nearest
+    # depth (raster.backface); with back_faces only those are drawn
+    drop = None if back_faces else _backface.drop_facing(data, None if ortho is not None else camera, c)
     if ortho is not None:
         origin, frame, C = ortho
         o = [dr.opaque(mi.Float, float(x)) for x in origin]
@@ -200,7 +225,7 @@ def _render_view(v, keep, camera, res, back_faces, ortho=None):
     one = dr.full(mi.Float, 1.0, dr.width(pc[0][0]))
     # the stream stays symbolic: its one consumer is the scatter below
     frags = _sv.rasterize_homogeneous([[q[0], q[1], q[2], one] for q in pc], planes, camera, target, c,
-                                      materialize=False)
+                                      materialize=False, drop_facing=drop)
     active = None
     if len(frags):
         if keep is not None:
@@ -215,10 +240,7 @@ def _render_view(v, keep, camera, res, back_faces, ortho=None):
         ok = ok if active is None else ok & active
         dr.scatter_reduce(dr.ReduceOp.Min, zb, dr.reinterpret_array(mi.UInt32, frags.depth), frags.sample, ok,
                           mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Min))
-    z = dr.reinterpret_array(mi.Float, zb)
-    if ortho is not None:
-        z = dr.select(dr.isfinite(z), float(ortho[2]) - dr.rcp(z), dr.inf)
-    return z
+    return zb
 
 
 def build(data, light: Light, settings: Settings | None = None, *, exclude_parts=(), points=None,
@@ -252,13 +274,13 @@ def build(data, light: Light, settings: Settings | None = None, *, exclude_parts
         cam = Camera(width=res, height=res, to_world=np.eye(4), ax=1.0 / (2 * half), ay=1.0 / (2 * half),
                      cx=0.5, cy=0.5, near=0.5 / (C - dmin + span), far=2.0 / (C - dmax))
         views.append(View(cam, ortho=(origin, frame, C), offset=0))
-        depths.append(_render_view(v, keep, cam, res, settings.back_faces, (origin, frame, C)))
+        depths.append(_render_view(data, v, keep, cam, res, settings.back_faces, (origin, frame, C)))
     elif light.kind == "spot":
         half_tan = math.tan(min(float(light.cutoff), math.radians(89.0)))
         half_tan *= 1.0 + 2.0 * border / res
         cam = _camera(res, np.asarray(light.frame, np.float64), light.position, half_tan, near, far)
         views.append(View(cam, offset=0))
-        depths.append(_render_view(v, keep, cam, res, settings.back_faces))
+        depths.append(_render_view(data, v, keep, cam, res, settings.back_faces))
     elif light.kind == "point":
         need = [True] * 6
         if points is not None and dr.width(points[0]) > 0:
@@ -276,12 +298,12 @@ def build(data, light: Light, settings: Settings | None = None, *, exclude_parts
             cam = _camera(res, _frame(ax), light.position, half_tan, near, far)
             faces.append(len(views))
             views.append(View(cam, offset=len(views) * res * res))
-            depths.append(_render_view(v, keep, cam, res, settings.back_faces))
+            depths.append(_render_view(data, v, keep, cam, res, settings.back_faces))
     else:
         raise ReliefError(f"raster.shadow_map: light kind {light.kind!r}: expected 'point', 'spot' or 'directional'")
-    depth = dr.concat(depths) if len(depths) > 1 else (depths[0] if depths else dr.zeros(mi.Float, 0))
-    dr.eval(depth)
-    return ShadowMap(light, views, depth, res, bias, faces)
+    bits = dr.concat(depths) if len(depths) > 1 else (depths[0] if depths else dr.zeros(mi.UInt32, 0))
+    dr.eval(bits)
+    return ShadowMap(light, views, bits, res, bias, faces)
 
 
 def _view_coords(view: View, p, c):
@@ -351,7 +373,7 @@ def _lookup_view(smap, view, p, tan, settings, r):
         for dx in range(-r, r + 1):
             jx = dr.clip(ix + dx, 0, res - 1)
             jy = dr.clip(iy + dy, 0, res - 1)
-            zm = dr.gather(mi.Float, smap.depth, mi.UInt32(jy * res + jx) + view.offset, inside)
+            zm = _texel_depth(smap, view, mi.UInt32(jy * res + jx) + view.offset, inside)
             count += dr.select(zr <= zm, 1.0, 0.0)
     frac = count * (1.0 / ((2 * r + 1) ** 2))
     return dr.select(inside, frac, 1.0)

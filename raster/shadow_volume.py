@@ -614,7 +614,7 @@ def _volume_inputs(vol, camera, target, c, face_offsets=None):
 
 
 def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, info=None, extra_planes=(),
-                          hiz=None, materialize: bool = True):
+                          hiz=None, materialize: bool = True, drop_facing=None):
     """Fragments of triangles with homogeneous camera-space corners ``h`` (three
     lists [x, y, z, w], w = 1 for points, 0 for directions), each with its depth
     plane ``planes`` (:func:`raster.rasterize.depth_planes`) and optional
@@ -624,8 +624,8 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     dict, optional) receives ``near_cut``: some triangle reaches behind the
     near plane; ``extra_planes``: more (a, b, c, d) half spaces to clip against;
     ``hiz``: see :func:`raster.rasterize.fragments` (for passes that count
-    depth-passing fragments only); ``materialize``: see
-    :func:`raster.rasterize.fragments_clipped`."""
+    depth-passing fragments only); ``materialize``, ``drop_facing`` (per
+    input triangle): see :func:`raster.rasterize.fragments_clipped`."""
     c = c or camera.opaque()
     n = dr.width(h[0][0])
     if n == 0:
@@ -676,13 +676,14 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     # planes and offsets go by position in the rasterizer's input; fragments report our ids
     planes = tuple(dr.gather(mi.Float, x, tri) for x in (pa, pb, pe))
     offsets = None if depth_offset is None else dr.gather(mi.UInt32, depth_offset, tri)
+    drop = None if drop_facing is None else dr.gather(mi.Int32, drop_facing, tri)
     if counts[-1] == 0:
         # every corner is inside the rasterizer's planes (ours lie inside them)
         return rasterize.fragments_clipped(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
                                            depth_offset=offsets, c=cam_id.opaque(), hiz=hiz,
-                                           materialize=materialize)
+                                           materialize=materialize, drop_facing=drop)
     return rasterize.fragments(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
-                               depth_offset=offsets, c=cam_id.opaque(), hiz=hiz)
+                               depth_offset=offsets, c=cam_id.opaque(), hiz=hiz, drop_facing=drop)
 
 
 _FAR = 1e30

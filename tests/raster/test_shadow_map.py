@@ -53,6 +53,64 @@ def test_maps_match_ray_tests_at_2048(three_lights, back_faces):
         assert acne + leak <= 2e-3
 
 
+@pytest.mark.parametrize("kind", ["spot", "point", "directional"])
+def test_map_texels_hold_the_nearest_hit_from_the_light(three_lights, kind):
+    """Every texel of every view against a Mitsuba ray cast through its centre
+    (the boxes are closed meshes: their faces turned away from the light are
+    not drawn, raster.backface)."""
+    sc, data, _ = three_lights
+    res = 128
+    if kind == "spot":
+        o, t = np.array([-2.0, 3, 1]), np.array([0.0, 0, 0])
+        light = sm.Light("spot", position=o, frame=sm._frame(t - o), cutoff=np.radians(40.0))
+    elif kind == "point":
+        light = sm.Light("point", position=np.array([1.0, 3, 1.5]))
+    else:
+        light = sm.Light("directional", direction=np.array(SUN))
+    smap = sm.build(data, light, sm.Settings(resolution=res))
+    depth = np.asarray(smap.depth)
+    iy, ix = [a.ravel() + 0.5 for a in np.mgrid[0:res, 0:res]]
+    compared = 0
+    for view in smap.views:
+        cam = view.camera
+        X, Y = mi.Float(ix.astype(np.float32)), mi.Float(iy.astype(np.float32))
+        if view.ortho is None:
+            o, d = cam.ray(X, Y)
+            axis = np.asarray(cam.to_world, np.float64)[:3, 2]
+            si = sc.ray_intersect(mi.Ray3f(o, d))
+            ref = np.where(np.asarray(si.is_valid()), np.asarray(si.t) * (np.asarray(d).T @ axis), np.inf)
+        else:
+            origin, frame, C = view.ortho
+            x = (ix / res - cam.cx) / cam.ax
+            y = (iy / res - cam.cy) / cam.ay
+            back = 100.0
+            start = origin + np.outer(x, frame[:, 0]) + np.outer(y, frame[:, 1]) - back * frame[:, 2]
+            si = sc.ray_intersect(mi.Ray3f(mi.Point3f(*[start[:, i].astype(np.float32) for i in range(3)]),
+                                           mi.Vector3f(*[float(v) for v in frame[:, 2]])))
+            ref = np.where(np.asarray(si.is_valid()), np.asarray(si.t) - back, np.inf)
+        ours = depth[view.offset:view.offset + res * res]
+        hit = np.isfinite(ref)
+        with np.errstate(invalid="ignore"):
+            close = np.abs(ours - ref) <= 1e-3 * np.maximum(np.abs(ref), 1.0)
+        agree = np.where(hit, close, ~np.isfinite(ours))
+        # texels next to a jump in the reference (silhouettes, edges) may go either way
+        r = np.where(hit, ref, 1e30).reshape(res, res)
+        step = 0.02 * max(float(np.abs(ref[hit]).max()) if hit.any() else 1.0, 1.0)
+        jump = np.zeros((res, res), bool)
+        for ax in (0, 1):
+            d = np.abs(np.diff(r, axis=ax)) > step
+            if ax == 0:
+                jump[:-1] |= d
+                jump[1:] |= d
+            else:
+                jump[:, :-1] |= d
+                jump[:, 1:] |= d
+        interior = ~jump.ravel()
+        assert agree[interior].mean() > 0.9995, (kind, agree[interior].mean())
+        compared += (hit & interior).sum()
+    assert compared > res * res // 4
+
+
 def test_bias_trades_acne_for_peter_panning():
     """A box standing on the ground, a low point light and a low sun (1024^2)."""
     sun_dir = unit((1.0, 0.6, 0.3))
