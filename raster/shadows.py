@@ -175,14 +175,21 @@ class ShadowPass:
             self.stencil = m.stencil
             S = dr.select(m.shadowed, 0.0, 1.0)
         S = dr.detach(S)
-        dr.eval(S)
+        # One term per delta light: S stays symbolic, computed in the shading
+        # kernel from the same G-buffer values (evaluating it first made a
+        # kernel of its own that recomputed the G-buffer).  Sampled lights
+        # accumulate one evaluated term per sample.
+        single = light.samples == 1 and opaque
+        if not single:
+            dr.eval(S)
         self.passes += 1
         if opaque:
             key = light.index
             acc = self._lit.get(key)
             w = 1.0 / light.samples
             self._lit[key] = S * w if acc is None else acc + S * w
-            dr.eval(self._lit[key])
+            if not single:
+                dr.eval(self._lit[key])
         return S
 
     def _map(self, light, kind, v, si, excl, opaque):
