@@ -123,13 +123,17 @@ def clip(v0, v1, v2, tri, camera, grid_w: int, grid_h: int, scale: float, c=None
         inside_all &= (d0 >= 0) & (d1 >= 0) & (d2 >= 0)
         outside_any |= (d0 < 0) & (d1 < 0) & (d2 < 0)
     straddle = ~inside_all & ~outside_any
-    dr.eval(inside_all, straddle)
+    n_in, n_cut = dr.count(inside_all), dr.count(straddle)
+    dr.eval(inside_all, straddle, n_in, n_cut)
+    T, n_cut = dr.width(tri), int(n_cut[0])
+    if n_cut == 0 and int(n_in[0]) == T:
+        return v0, v1, v2, tri                   # every triangle inside: nothing to compact
     keep = dr.compress(inside_all)
-    cut = dr.compress(straddle)
     g = lambda a, idx: dr.gather(type(a), a, idx)
     k0, k1, k2, kt = g(v0, keep), g(v1, keep), g(v2, keep), g(tri, keep)
-    if dr.width(cut) == 0:
+    if n_cut == 0:
         return k0, k1, k2, kt
+    cut = dr.compress(straddle)
     c0, c1, c2, ct = g(v0, cut), g(v1, cut), g(v2, cut), g(tri, cut)
     for pl in pls:
         if dr.width(ct) == 0:

@@ -649,7 +649,8 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     for v in h:
         far |= (v[3] > 0) & ~(v[2] <= _FAR * (1.0 - 1e-6))
     dr.scatter_reduce(dr.ReduceOp.Add, hits, mi.UInt32(1), len(pls), far & ~drop)
-    dr.eval(drop, pa, pb, pe)
+    n_drop = dr.count(drop)
+    dr.eval(drop, pa, pb, pe, n_drop)
     counts = hits.numpy()
     if info is not None:
         info["near_cut"] = _cuts_near_rectangle(h, camera, target, c, pls[0], finite)
@@ -664,6 +665,8 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
             v = [v0, v1, v2]
             if dr.width(tri) == 0:
                 return rasterize._empty()
+    elif int(n_drop[0]) == 0:
+        v = h                                    # every triangle kept whole
     else:
         tri = dr.compress(~drop)
         if dr.width(tri) == 0:
@@ -676,14 +679,14 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     # planes and offsets go by position in the rasterizer's input; fragments report our ids
     planes = tuple(dr.gather(mi.Float, x, tri) for x in (pa, pb, pe))
     offsets = None if depth_offset is None else dr.gather(mi.UInt32, depth_offset, tri)
-    drop = None if drop_facing is None else dr.gather(mi.Int32, drop_facing, tri)
+    facing = None if drop_facing is None else dr.gather(mi.Int32, drop_facing, tri)
     if counts[-1] == 0:
         # every corner is inside the rasterizer's planes (ours lie inside them)
         return rasterize.fragments_clipped(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
                                            depth_offset=offsets, c=cam_id.opaque(), hiz=hiz,
-                                           materialize=materialize, drop_facing=drop)
+                                           materialize=materialize, drop_facing=facing)
     return rasterize.fragments(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
-                               depth_offset=offsets, c=cam_id.opaque(), hiz=hiz, drop_facing=drop)
+                               depth_offset=offsets, c=cam_id.opaque(), hiz=hiz, drop_facing=facing)
 
 
 _FAR = 1e30
