@@ -123,10 +123,13 @@ def clip(v0, v1, v2, tri, camera, grid_w: int, grid_h: int, scale: float, c=None
         inside_all &= (d0 >= 0) & (d1 >= 0) & (d2 >= 0)
         outside_any |= (d0 < 0) & (d1 < 0) & (d2 < 0)
     straddle = ~inside_all & ~outside_any
-    n_in, n_cut = dr.count(inside_all), dr.count(straddle)
-    dr.eval(inside_all, straddle, n_in, n_cut)
-    T, n_cut = dr.width(tri), int(n_cut[0])
-    if n_cut == 0 and int(n_in[0]) == T:
+    # both counts from the classification kernel itself: one read-back
+    counts = dr.zeros(mi.UInt32, 2)
+    dr.scatter_reduce(dr.ReduceOp.Add, counts, 1, 0, inside_all)
+    dr.scatter_reduce(dr.ReduceOp.Add, counts, 1, 1, straddle)
+    dr.eval(inside_all, straddle, counts)
+    n_in, n_cut = (int(x) for x in counts.numpy())
+    if n_cut == 0 and n_in == dr.width(tri):
         return v0, v1, v2, tri                   # every triangle inside: nothing to compact
     keep = dr.compress(inside_all)
     g = lambda a, idx: dr.gather(type(a), a, idx)

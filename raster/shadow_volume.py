@@ -634,11 +634,11 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     pls = _clip_planes(camera, target, c) + list(extra_planes)
     finite = _finite(h)
     # Per triangle: dropped (outside some plane, or not finite); per plane, does
-    # it straddle it; one more counter: a kept finite corner beyond the
+    # it straddle it; two more counters: a kept finite corner beyond the
     # rasterizer's far plane (1e30, see _identity_camera), which would need its
-    # clipper.  One kernel and one read-back for all of them.
+    # clipper, and the dropped triangles.  One kernel and one read-back for all.
     drop = ~finite
-    hits = dr.zeros(mi.UInt32, len(pls) + 1)
+    hits = dr.zeros(mi.UInt32, len(pls) + 2)
     for j, pl in enumerate(pls):
         d = [_hdist(pl, v) for v in h]
         inside = (d[0] >= 0) & (d[1] >= 0) & (d[2] >= 0)
@@ -649,9 +649,10 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     for v in h:
         far |= (v[3] > 0) & ~(v[2] <= _FAR * (1.0 - 1e-6))
     dr.scatter_reduce(dr.ReduceOp.Add, hits, mi.UInt32(1), len(pls), far & ~drop)
-    n_drop = dr.count(drop)
-    dr.eval(drop, pa, pb, pe, n_drop)
+    dr.scatter_reduce(dr.ReduceOp.Add, hits, mi.UInt32(1), len(pls) + 1, drop)
+    dr.eval(drop, pa, pb, pe)
     counts = hits.numpy()
+    counts, n_drop = counts[:-1], int(counts[-1])
     if info is not None:
         info["near_cut"] = _cuts_near_rectangle(h, camera, target, c, pls[0], finite)
     crossed = [pl for pl, k in zip(pls, counts[:-1]) if k > 0]
@@ -665,7 +666,7 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
             v = [v0, v1, v2]
             if dr.width(tri) == 0:
                 return rasterize._empty()
-    elif int(n_drop[0]) == 0:
+    elif n_drop == 0:
         v = h                                    # every triangle kept whole
     else:
         tri = dr.compress(~drop)
