@@ -95,8 +95,9 @@ def _clip_one_plane(v0, v1, v2, tri, pl):
     dr.eval(off, count)
     n = dr.width(count)
     total = int(off[n - 1] + count[n - 1]) if n else 0
-    outs = [dr.zeros(mi.Point3f, total) for _ in range(3)]
-    otri = dr.zeros(mi.UInt32, total)
+    # every slot is written below (a triangle's pieces fill [off, off + count))
+    outs = [dr.empty(mi.Point3f, total) for _ in range(3)]
+    otri = dr.empty(mi.UInt32, total)
     m1 = count > 0
     for o, val in zip(outs, (a0, a1, a2)):
         dr.scatter(o, val, off, m1)

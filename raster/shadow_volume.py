@@ -525,10 +525,11 @@ def _hclip_plane(v0, v1, v2, tri, pl, keep=None):
     dr.eval(off, count)
     n = dr.width(count)
     total = int((dr.gather(mi.UInt32, off, n - 1) + dr.gather(mi.UInt32, count, n - 1))[0]) if n else 0
-    outs = [[dr.zeros(mi.Float, total) for _ in range(4)] for _ in range(3)]
+    # every slot is written below (a triangle's pieces fill [off, off + count))
+    outs = [[dr.empty(mi.Float, total) for _ in range(4)] for _ in range(3)]
     if total == 0:
         return outs[0], outs[1], outs[2], dr.zeros(mi.UInt32, 0)
-    otri = dr.zeros(mi.UInt32, total)
+    otri = dr.empty(mi.UInt32, total)
     m1 = count > 0
     for o, val in zip(outs, (a0, a1, a2)):
         for i in range(4):
