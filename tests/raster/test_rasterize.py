@@ -288,3 +288,32 @@ def test_fragments_report_caller_triangle_ids():
     assert set(np.unique(tri)) == {100, 101, 7, 8}
     np.testing.assert_allclose(depth[tri >= 100], 4.5, rtol=1e-5)
     np.testing.assert_allclose(depth[tri < 100], 5.5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("overdraw", [1.2, 40.0])
+def test_depth_test_is_the_per_sample_minimum(threads, overdraw):
+    """rasterize.depth_test (a plain scatter, then the atomic minimum only for
+    keys below the stored one, on several threads) against numpy's
+    minimum.at, at low overdraw and with many fragments racing per sample."""
+    rng = np.random.default_rng(7)
+    size = 4096
+    n = int(size * overdraw)
+    sample = rng.integers(0, size, n).astype(np.uint32)
+    depth = rng.uniform(0.1, 10.0, n).astype(np.float32)
+    depth[rng.random(n) < 0.01] = np.inf                 # not drawn
+    tri = rng.permutation(n).astype(np.uint32)
+    frags = rr.Fragments(mi.UInt32(sample), mi.UInt32(tri), mi.Float(depth), dr.full(mi.Bool, True, n))
+    keys = (depth.view(np.uint32).astype(np.uint64) << np.uint64(32)) | tri.astype(np.uint64)
+    expect = np.full(size, rr.EMPTY, np.uint64)
+    ok = np.isfinite(depth)
+    np.minimum.at(expect, sample[ok], keys[ok])
+    before = dr.thread_count()
+    try:
+        dr.set_thread_count(threads)
+        zbuf = rr.clear_depth(rr.Target(64, 64, 1))
+        out = rr.depth_test(frags, zbuf)
+        assert np.array_equal(np.asarray(out), expect)
+        assert (np.asarray(zbuf) == rr.EMPTY).all()       # the input buffer is left as it was
+    finally:
+        dr.set_thread_count(before)
