@@ -10,12 +10,14 @@ Rows:
 
 * ``volume <m> mask``: depth pass + stencil mask of one light (m = zpass,
   zfail).  Ours: raster.render.geometry_pass + raster.shadow_volume.mask,
-  which finds the silhouette and builds the volume every call, culls
-  sheets whose volume holds no visible sample, skips row spans behind the
-  visible samples (raster.hiz) and counts depth fail from its depth-passing
-  fragments (the same stencil at every visible sample as the literal passes);
-  GL: ``Renderer.stencil`` with the same volume prebuilt once on the CPU
-  (ours builds it, GL does not, in its favour), literal passes.
+  which culls sheets whose volume holds no visible sample, skips row spans
+  behind the visible samples (raster.hiz) and counts depth fail from its
+  depth-passing fragments (the same stencil at every visible sample as the
+  literal passes); the volume (silhouette, extrusion, caps) is built on the
+  first call and kept for the same light and geometry
+  (raster.shadow_volume.build), as GL's is prebuilt once on the CPU
+  (``Renderer.stencil``, literal passes).  The time of one uncached build is
+  printed per scene.
 * ``volume frame``: the lecture's three-pass frame with depth fail (render
   as if in shadow, mask, add the lit pass where the stencil is 0).  Ours:
   ``raster.render(shadows='volume-zfail')`` (G-buffer, Mitsuba-evaluated
@@ -71,6 +73,23 @@ def _volume_soup(data, method):
     return np.stack(corners, 1).astype(np.float64)
 
 
+def _build_ms(data, method, repeat=5):
+    """Best time of building the volume of the bulb without the cache."""
+    import time
+
+    import drjit as dr
+
+    from raster import shadow_volume as sv
+    best = float("inf")
+    for _ in range(repeat + 1):
+        t0 = time.perf_counter()
+        vol = sv._build(data, sv.HardLight.point(BULB), caps=(method == "zfail"))
+        dr.eval(vol.p0)
+        dr.sync_thread()
+        best = min(best, time.perf_counter() - t0)
+    return best * 1e3
+
+
 def _volume_rows(n_triangles, res, threads, repeat):
     import drjit as dr
 
@@ -109,7 +128,8 @@ def _volume_rows(n_triangles, res, threads, repeat):
                 seen = np.asarray(zbuf != 0xFFFFFFFFFFFFFFFF).reshape(res, res)
                 diff = ((mine.reshape(res, res) != 0) != theirs) & seen
                 print(f"   {method} mask, {data.triangle_count / 1000:.0f}k tris: ours vs GL differ on "
-                      f"{diff.sum()} of {seen.sum()} covered pixels ({diff.sum() / max(seen.sum(), 1):.1e})")
+                      f"{diff.sum()} of {seen.sum()} covered pixels ({diff.sum() / max(seen.sum(), 1):.1e}); "
+                      f"one volume build (not cached) {_build_ms(data, method):.2f} ms")
             t = gl.time_against(ours, w, "stencil", ms, vol, vp, method, repeat=repeat)
             rows.append((f"volume {method} mask 512^2 {data.triangle_count / 1000:.0f}k tris, {threads} thr", *t))
         soup = _volume_soup(data, "zfail")

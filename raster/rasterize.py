@@ -126,6 +126,22 @@ class Fragments:
         return dr.width(self.sample)
 
 
+@dataclass
+class FragmentChunks:
+    """A fragment stream for a single scattering consumer, one lane per chunk
+    of up to ``len(parts)`` consecutive samples of a row span: ``parts[k]``
+    (:class:`Fragments`, one entry per chunk) holds the k-th fragment of every
+    chunk, where ``active[k]`` (Bool) says the chunk has one.  Row data,
+    depth planes and ids are read once per chunk instead of per fragment.
+    ``len()``: the number of chunks."""
+    parts: list
+    active: list
+    chunks: int
+
+    def __len__(self):
+        return self.chunks
+
+
 def _expand(counts: mi.UInt32):
     """For ``counts[i]`` items per owner i: (owner of each item, its rank, total).
 
@@ -206,7 +222,7 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
 
 
 def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, depth_offset=None,
-                      c=None, hiz=None, materialize: bool = True, drop_facing=None) -> Fragments:
+                      c=None, hiz=None, materialize: bool = True, drop_facing=None, chunk: int = 1):
     """:func:`fragments` of camera-space triangles already inside the clip
     planes of ``camera`` (:func:`raster.clip.planes`, finite corners): no
     world-to-camera copy and no clipper pass.  ``hiz`` (:class:`raster.hiz.HiZ`
@@ -215,7 +231,9 @@ def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, d
     (for consumers that count depth-passing fragments only; ignored with
     ``depth_offset``); ``materialize`` False: the stream is left symbolic, for
     a single consumer that scatters from it with atomics (a depth map);
-    ``drop_facing``: see :func:`fragments` (per input triangle)."""
+    ``drop_facing``: see :func:`fragments` (per input triangle); ``chunk`` > 1
+    (with ``materialize`` False): a symbolic :class:`FragmentChunks` of that
+    many fragments per lane."""
     c = c or camera.opaque()
     T = dr.width(c0[0])
     facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
@@ -223,12 +241,12 @@ def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, d
     return _rasterize_clipped(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target, None, None, tuple(planes),
                               facing_sign, c, tri, depth_offset, lazy_tri=True,
                               hiz=hiz if depth_offset is None else None, materialize=materialize,
-                              drop_facing=drop_facing)
+                              drop_facing=drop_facing, chunk=chunk)
 
 
 def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c,
                        user_tri=None, depth_offset=None, lazy_tri=False, hiz=None, materialize=True,
-                       drop_facing=None):
+                       drop_facing=None, chunk=1):
     S = float(SUBPIXEL)
     half = S / 2
     W, H = target.grid_w, target.grid_h
@@ -305,6 +323,8 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
     row_col0 = mi.Int32(lo)
     dr.eval(ncols, row_col0, gy)
     row_tri = t
+    if chunk > 1 and not materialize:
+        return _chunks(ncols, row_col0, gy, row_tri, ktri, front, planes, depth_offset, user_tri, target, chunk)
 
     # -- fragments -----------------------------------------------------------------
     r, rank2, nfrag = _expand(ncols)
@@ -338,6 +358,37 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
     else:
         dr.eval(frags.sample, frags.tri, frags.depth, frags.front)
     return frags
+
+
+def _chunks(ncols, row_col0, gy, row_tri, ktri, front, planes, depth_offset, user_tri, target, K):
+    """:class:`FragmentChunks` of the row spans (``ncols`` samples from column
+    ``row_col0`` on row ``gy``): depths as the per-fragment stream computes
+    them, bit for bit."""
+    nch = (ncols + (K - 1)) // K
+    r, rank, n = _expand(nch)
+    if n == 0:
+        return FragmentChunks([], [], 0)
+    tri_local = dr.gather(mi.UInt32, row_tri, r)
+    first = rank * K                                   # the chunk's first sample in its span
+    col0 = dr.gather(mi.Int32, row_col0, r) + mi.Int32(first)
+    left = dr.gather(mi.UInt32, ncols, r) - first
+    gyf = mi.UInt32(dr.gather(mi.Int32, gy, r))
+    tid = dr.gather(mi.UInt32, ktri, tri_local)
+    pa, pb, pe = (dr.gather(mi.Float, x, tid) for x in planes)
+    row_term = dr.fma(pb, mi.Float(gyf) + 0.5, pe)
+    off = None if depth_offset is None else dr.gather(mi.UInt32, depth_offset, tid)
+    out_tid = tid if user_tri is None else dr.gather(mi.UInt32, user_tri, tid)
+    fr = dr.gather(mi.Bool, front, tri_local)
+    parts, active = [], []
+    for k in range(K):
+        gx = mi.UInt32(col0 + k)
+        depth = dr.rcp(dr.fma(pa, mi.Float(gx) + 0.5, row_term))
+        if off is not None:
+            bits = dr.reinterpret_array(mi.UInt32, depth)
+            depth = dr.select(depth > 0, dr.reinterpret_array(mi.Float, bits - dr.minimum(off, bits)), depth)
+        parts.append(Fragments(sample=target.sample_index(gx, gyf), tri=out_tid, depth=depth, front=fr))
+        active.append(left > k)
+    return FragmentChunks(parts, active, n)
 
 
 def _empty() -> Fragments:

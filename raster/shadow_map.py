@@ -223,24 +223,31 @@ def _render_view(data, v, keep, camera, res, back_faces, ortho=None):
     pc = [camera.to_camera(q, c) for q in v]
     planes = rasterize.depth_planes(pc[0], pc[1], pc[2], camera, target, c)
     one = dr.full(mi.Float, 1.0, dr.width(pc[0][0]))
-    # the stream stays symbolic: its one consumer is the scatter below
+    # the stream stays symbolic, in chunks of consecutive samples: its one
+    # consumer is the scatter below
     frags = _sv.rasterize_homogeneous([[q[0], q[1], q[2], one] for q in pc], planes, camera, target, c,
-                                      materialize=False, drop_facing=drop)
-    active = None
-    if len(frags):
-        if keep is not None:
-            active = dr.gather(mi.Bool, keep, frags.tri)
-        if back_faces:
-            active = ~frags.front if active is None else active & ~frags.front
+                                      materialize=False, drop_facing=drop, chunk=CHUNK)
+    if isinstance(frags, rasterize.FragmentChunks):
+        parts = list(zip(frags.parts, frags.active))
+    else:
+        parts = [(frags, True)] if len(frags) else []
     # depth only: an atomic min of the float bits (positive floats order like
     # their bits), no triangle ids as the visibility buffer needs
     zb = dr.full(mi.UInt32, 0x7F800000, target.size)          # +inf
-    if len(frags):
-        ok = (frags.depth > 0) & dr.isfinite(frags.depth)
-        ok = ok if active is None else ok & active
-        dr.scatter_reduce(dr.ReduceOp.Min, zb, dr.reinterpret_array(mi.UInt32, frags.depth), frags.sample, ok,
+    for f, ok in parts:
+        ok = ok & (f.depth > 0) & dr.isfinite(f.depth)
+        if keep is not None:
+            ok &= dr.gather(mi.Bool, keep, f.tri)
+        if back_faces:
+            ok &= ~f.front
+        dr.scatter_reduce(dr.ReduceOp.Min, zb, dr.reinterpret_array(mi.UInt32, f.depth), f.sample, ok,
                           mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Min))
     return zb
+
+
+# Fragments per lane of the map pass (raster.rasterize.FragmentChunks): 4 measured
+# best (1024^2 map, 2k triangles: 5.8 -> 4.3 ms on 1 thread; 8 and 16 waste lanes).
+CHUNK = 4
 
 
 def build(data, light: Light, settings: Settings | None = None, *, exclude_parts=(), points=None,

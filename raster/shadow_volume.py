@@ -615,7 +615,7 @@ def _volume_inputs(vol, camera, target, c, face_offsets=None):
 
 
 def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, info=None, extra_planes=(),
-                          hiz=None, materialize: bool = True, drop_facing=None):
+                          hiz=None, materialize: bool = True, drop_facing=None, chunk: int = 1):
     """Fragments of triangles with homogeneous camera-space corners ``h`` (three
     lists [x, y, z, w], w = 1 for points, 0 for directions), each with its depth
     plane ``planes`` (:func:`raster.rasterize.depth_planes`) and optional
@@ -626,7 +626,7 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     near plane; ``extra_planes``: more (a, b, c, d) half spaces to clip against;
     ``hiz``: see :func:`raster.rasterize.fragments` (for passes that count
     depth-passing fragments only); ``materialize``, ``drop_facing`` (per
-    input triangle): see :func:`raster.rasterize.fragments_clipped`."""
+    input triangle), ``chunk``: see :func:`raster.rasterize.fragments_clipped`."""
     c = c or camera.opaque()
     n = dr.width(h[0][0])
     if n == 0:
@@ -686,7 +686,7 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
         # every corner is inside the rasterizer's planes (ours lie inside them)
         return rasterize.fragments_clipped(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
                                            depth_offset=offsets, c=cam_id.opaque(), hiz=hiz,
-                                           materialize=materialize, drop_facing=facing)
+                                           materialize=materialize, drop_facing=facing, chunk=chunk)
     return rasterize.fragments(Q[0], Q[1], Q[2], cam_id, target, tri=tri, planes=planes,
                                depth_offset=offsets, c=cam_id.opaque(), hiz=hiz, drop_facing=facing)
 

@@ -317,3 +317,38 @@ def test_depth_test_is_the_per_sample_minimum(threads, overdraw):
         assert (np.asarray(zbuf) == rr.EMPTY).all()       # the input buffer is left as it was
     finally:
         dr.set_thread_count(before)
+
+
+@pytest.mark.parametrize("chunk", [2, 4, 7])
+def test_fragment_chunks_hold_the_same_fragments(chunk):
+    """rasterize.FragmentChunks (several consecutive samples per lane, for a
+    scattering consumer) against the per-fragment stream: the same (sample,
+    id, depth bits, facing) set, with depth offsets."""
+    from raster import shadow_volume as sv
+    sc = scene({"ground": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(3)},
+                "box": {"type": "cube", "to_world": T().translate([0, 0.5, 0]).rotate([0, 1, 0], 30).scale(0.5)},
+                "ball": {"type": "sphere", "center": [1, 0.4, 0.5], "radius": 0.4}},
+               sensor(origin=(0.5, 2.5, 4.0), target=(0, 0.3, 0), res=(64, 48), spp=4))
+    data = rs.load(sc)
+    target = rr.Target(64, 48, 2)
+    cam, c = data.camera, data.camera.opaque()
+    v = [dr.gather(mi.Point3f, data.positions, f) for f in data.faces]
+    pc = [cam.to_camera(q, c) for q in v]
+    planes = rr.depth_planes(pc[0], pc[1], pc[2], cam, target, c)
+    one = dr.full(mi.Float, 1.0, data.triangle_count)
+    h = [[q[0], q[1], q[2], one] for q in pc]
+    offsets = mi.UInt32(np.arange(data.triangle_count, dtype=np.uint32) % 3)
+
+    def rows(f, active=True):
+        a = np.asarray(dr.full(mi.Bool, True, dr.width(f.sample)) & active)
+        bits = np.asarray(dr.reinterpret_array(mi.UInt32, f.depth))
+        t = np.stack([np.asarray(f.sample), np.asarray(f.tri), bits, np.asarray(f.front).astype(np.uint32)], 1)
+        return t[a]
+
+    ref = sv.rasterize_homogeneous(h, planes, cam, target, c, depth_offset=offsets)
+    got = sv.rasterize_homogeneous(h, planes, cam, target, c, depth_offset=offsets, materialize=False, chunk=chunk)
+    assert isinstance(got, rr.FragmentChunks) and len(got.parts) == chunk
+    mine = np.concatenate([rows(p, a) for p, a in zip(got.parts, got.active)])
+    theirs = rows(ref)
+    assert len(theirs) > 5000
+    assert np.array_equal(np.unique(mine, axis=0), np.unique(theirs, axis=0)) and len(mine) == len(theirs)
