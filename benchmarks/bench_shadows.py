@@ -116,13 +116,13 @@ def _volume_rows(n_triangles, res, threads, repeat):
             vol = w.mesh(soup)
 
             def ours():
-                _, zbuf = R.geometry_pass(data, target, c=c, hidden=True)
+                _, zbuf = R.geometry_pass(data, target, c=c, hidden=True, keep_fragments=False)
                 m = sv.mask(data, target, zbuf, sv.HardLight.point(BULB), method, c=c)
                 dr.eval(m.stencil)
                 dr.sync_thread()
             if threads == 1:
                 ref = w.call("stencil", ms, vol, vp, method, read=True)
-                _, zbuf = R.geometry_pass(data, target, c=c, hidden=True)
+                _, zbuf = R.geometry_pass(data, target, c=c, hidden=True, keep_fragments=False)
                 mine = np.asarray(sv.mask(data, target, zbuf, sv.HardLight.point(BULB), method, c=c).stencil)
                 theirs = np.asarray(ref.stencil).reshape(res, res) != 0
                 seen = np.asarray(zbuf != 0xFFFFFFFFFFFFFFFF).reshape(res, res)

@@ -229,7 +229,7 @@ def render(scene, mirror, *, method: str = "stencil", spp: int = 1, shading: str
     p0, n = plane(data, mparts, cam.origin)
 
     # the actual scene (mirror included): visibility, G-buffer, shading
-    _, zbuf = R.geometry_pass(data, target, c=c)
+    _, zbuf = R.geometry_pass(data, target, c=c, keep_fragments=False)
     gb = R.gbuffer_pass(data, target, zbuf, c=c)
     sp = _shadows.ShadowPass(data, target, zbuf, gb, shadows, shadow_map, c=c)
     color = _shading.shade(gb, data, shading, phong=phong, visibility=sp.combined(None),

@@ -137,9 +137,21 @@ class FragmentChunks:
     parts: list
     active: list
     chunks: int
+    spans: mi.UInt32 = None       # samples per row span, for fragment_count()
 
     def __len__(self):
         return self.chunks
+
+    def fragment_count(self) -> int:
+        return int(dr.sum(self.spans)[0]) if self.chunks else 0
+
+
+def stream_parts(frags):
+    """[(Fragments, active)] of a :class:`Fragments` stream (one part, all
+    active) or of :class:`FragmentChunks`, for a consumer that scatters."""
+    if isinstance(frags, FragmentChunks):
+        return list(zip(frags.parts, frags.active))
+    return [(frags, True)] if len(frags) else []
 
 
 def _expand(counts: mi.UInt32):
@@ -181,7 +193,7 @@ def depth_planes(c0, c1, c2, camera, target: Target, c=None):
 
 
 def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=None,
-              planes=None, depth_offset=None, c=None, hiz=None, drop_facing=None) -> Fragments:
+              planes=None, depth_offset=None, c=None, hiz=None, drop_facing=None, chunk: int = 1):
     """Rasterize world-space triangles (corners ``v0, v1, v2``: mi.Point3f) for
     ``camera`` on ``target``; returns every fragment (no depth test).
 
@@ -198,6 +210,8 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
                  tested against: drop row spans whose every fragment fails the
                  depth test ``less`` there (for consumers that count only passing
                  fragments; ignored with ``depth_offset``)
+    ``chunk``    > 1: a symbolic :class:`FragmentChunks` of that many fragments
+                 per lane instead (for one scattering consumer: :func:`depth_test`)
     ``drop_facing`` Int32 per triangle: 1 drops it where wound away from the eye,
                  -1 where wound towards it (before ``flip``), 0 keeps it
                  (:mod:`raster.backface`)
@@ -218,7 +232,7 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
                                   target.grid_h, target.n, c)
     return _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, (pa, pb, pe), facing_sign, c,
                               tri, depth_offset, hiz=hiz if depth_offset is None else None,
-                              drop_facing=drop_facing)
+                              drop_facing=drop_facing, materialize=chunk <= 1, chunk=chunk)
 
 
 def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, depth_offset=None,
@@ -388,7 +402,7 @@ def _chunks(ncols, row_col0, gy, row_tri, ktri, front, planes, depth_offset, use
             depth = dr.select(depth > 0, dr.reinterpret_array(mi.Float, bits - dr.minimum(off, bits)), depth)
         parts.append(Fragments(sample=target.sample_index(gx, gyf), tri=out_tid, depth=depth, front=fr))
         active.append(left > k)
-    return FragmentChunks(parts, active, n)
+    return FragmentChunks(parts, active, n, ncols)
 
 
 def _empty() -> Fragments:
@@ -428,17 +442,23 @@ def depth_test(frags: Fragments, zbuf: mi.UInt64, active=None) -> mi.UInt64:
     out = mi.UInt64(zbuf)
     if len(frags) == 0:
         return out
-    valid = (frags.depth > 0) & dr.isfinite(frags.depth)
+    if isinstance(frags, FragmentChunks):
+        parts = frags.parts
+        valid = [a & (f.depth > 0) & dr.isfinite(f.depth) for f, a in zip(frags.parts, frags.active)]
+    else:
+        parts, valid = [frags], [(frags.depth > 0) & dr.isfinite(frags.depth)]
     if active is not None:
-        valid &= active
+        valid = [v & active for v in valid]
     # Scatters are copy-on-write in Dr.Jit: the caller's zbuf stays as it was.
-    scatter_min(out, depth_keys(frags), frags.sample, valid)
+    scatter_min(out, [depth_keys(f) for f in parts], [f.sample for f in parts], valid)
     return out
 
 
 def scatter_min(buffer, value, index, active=True):
     """``dr.scatter_reduce(Min, buffer, value, index, active)`` in place, for
-    streams where few values meet at an index (fragments at low overdraw).
+    streams where few values meet at an index (fragments at low overdraw);
+    ``value``, ``index``, ``active`` may be lists (the parts of
+    :class:`FragmentChunks`), reduced together.
 
     On one thread, Dr.Jit's own reduction (a non-atomic loop over one copy).
     On several, an atomic minimum is a compare-and-swap loop per value, the
@@ -448,19 +468,24 @@ def scatter_min(buffer, value, index, active=True):
     the atomic minimum.  The result is the minimum either way, whatever won
     the race (measured: 2k-triangle depth + stencil frame at 512^2, 2
     threads, 4.9 -> 4.4 ms; slower on one thread)."""
+    if not isinstance(value, list):
+        value, index, active = [value], [index], [active]
     if dr.thread_count() <= 1:
-        dr.scatter_reduce(dr.ReduceOp.Min, buffer, value, index, active,
-                          mode=buffer_reduce_mode(dr.ReduceOp.Min))
+        for v, i, a in zip(value, index, active):
+            dr.scatter_reduce(dr.ReduceOp.Min, buffer, v, i, a, mode=buffer_reduce_mode(dr.ReduceOp.Min))
         dr.eval(buffer)
         return
-    dr.eval(value, index, active)
-    dr.scatter(buffer, value, index, active)
+    # a symbolic stream (FragmentChunks) is recomputed in each pass: cheaper
+    # than writing it out and reading it back three times
+    for v, i, a in zip(value, index, active):
+        dr.scatter(buffer, v, i, a)
     dr.eval(buffer)
     # evaluated before the atomic pass: a gather of ``buffer`` in its kernel
     # would make the scatter copy the buffer
-    need = active & (value < dr.gather(type(buffer), buffer, index, active))
-    dr.eval(need)
-    dr.scatter_reduce(dr.ReduceOp.Min, buffer, value, index, need, mode=dr.ReduceMode.Direct)
+    need = [a & (v < dr.gather(type(buffer), buffer, i, a)) for v, i, a in zip(value, index, active)]
+    dr.eval(*need)
+    for v, i, n in zip(value, index, need):
+        dr.scatter_reduce(dr.ReduceOp.Min, buffer, v, i, n, mode=dr.ReduceMode.Direct)
     dr.eval(buffer)
 
 

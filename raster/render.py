@@ -104,11 +104,20 @@ def part_offsets(data, priority) -> mi.UInt32 | None:
     return mi.UInt32([lv * PRIORITY_UNITS for lv in levels])
 
 
-def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, c=None, hidden=False):
+# Fragments per lane of a depth pass that keeps no fragment stream
+# (raster.rasterize.FragmentChunks; 2k triangles at 512^2: 3.3 -> 2.7 ms on 1
+# thread, 2.2 -> 2.0 ms on 2; 8 was slower).
+DEPTH_CHUNK = 4
+
+
+def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, c=None, hidden=False,
+                  keep_fragments: bool = True):
     """Rasterize every triangle of ``data``; returns (fragments, depth-tested zbuf).
     ``priority``: see :func:`part_offsets` (surface-detail polygons, decals);
     ``hidden``: drop the faces of closed meshes that cannot be nearest
-    (:mod:`raster.backface`), for a depth buffer without the layers behind it."""
+    (:mod:`raster.backface`), for a depth buffer without the layers behind it;
+    ``keep_fragments`` False: (None, zbuf), the fragments never written out
+    (generated in chunks straight into the depth test)."""
     P = data.positions
     f0, f1, f2 = data.faces
     v0 = dr.gather(mi.Point3f, P, f0)
@@ -119,9 +128,10 @@ def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, 
     offsets = None if offsets is None else dr.gather(mi.UInt32, offsets, data.face_part)
     drop = _backface.drop_facing(data, data.camera, c) if hidden else None
     frags = rasterize.fragments(v0, v1, v2, data.camera, target, flip=flip, cull=cull,
-                                depth_offset=offsets, c=c, drop_facing=drop)
+                                depth_offset=offsets, c=c, drop_facing=drop,
+                                chunk=1 if keep_fragments else DEPTH_CHUNK)
     zbuf = rasterize.clear_depth(target) if zbuf is None else zbuf
-    return frags, rasterize.depth_test(frags, zbuf)
+    return (frags if keep_fragments else None), rasterize.depth_test(frags, zbuf)
 
 
 def sample_rays(data, target: Target, samples=None, c=None):
@@ -242,7 +252,8 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     layered = transparency is not None and _transparency.needed(data)
     if data.parts:
         # the transparency passes read the layers behind the nearest surface
-        frags, zbuf = geometry_pass(data, target, cull=cull, priority=priority, c=c, hidden=not layered)
+        frags, zbuf = geometry_pass(data, target, cull=cull, priority=priority, c=c, hidden=not layered,
+                                    keep_fragments=layered)
     else:
         frags, zbuf = None, rasterize.clear_depth(target)
     gb = gbuffer_pass(data, target, zbuf, c=c, differentials=texture_filter == "trilinear")

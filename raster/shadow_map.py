@@ -227,10 +227,7 @@ def _render_view(data, v, keep, camera, res, back_faces, ortho=None):
     # consumer is the scatter below
     frags = _sv.rasterize_homogeneous([[q[0], q[1], q[2], one] for q in pc], planes, camera, target, c,
                                       materialize=False, drop_facing=drop, chunk=CHUNK)
-    if isinstance(frags, rasterize.FragmentChunks):
-        parts = list(zip(frags.parts, frags.active))
-    else:
-        parts = [(frags, True)] if len(frags) else []
+    parts = rasterize.stream_parts(frags)
     # depth only: an atomic min of the float bits (positive floats order like
     # their bits), no triangle ids as the visibility buffer needs
     zb = dr.full(mi.UInt32, 0x7F800000, target.size)          # +inf

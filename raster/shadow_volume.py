@@ -721,10 +721,18 @@ def states(method: str, bits: int = 8):
 class Mask:
     """Result of :func:`mask`: ``stencil`` UInt32 per sample (light-major for a
     batch: ``light * target.size + sample``), ``shadowed`` Bool (stencil != 0),
-    ``fragments`` the volumes' fragment count."""
+    :attr:`fragments` the volumes' fragment count."""
     stencil: mi.UInt32
     shadowed: mi.Bool
-    fragments: int
+    count: object = 0             # the fragment count, or a callable giving it
+
+    @property
+    def fragments(self) -> int:
+        return self.count() if callable(self.count) else self.count
+
+
+# Fragments per lane of the counting passes (raster.rasterize.FragmentChunks).
+MASK_CHUNK = 4
 
 
 def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_parts=(),
@@ -767,22 +775,49 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
     # volumes behind idle sheets are clipped away.  (Clipping at the farthest
     # visible depth as well made more, smaller triangles than it saved.)
     counting_passes = shortcut and (method != "zfail" or complement)
-    hiz = (hz or _hiz.build(zbuf, target, background=False)) if counting_passes else None
-    extra = behind if counting_passes else []
-    frags = rasterize_homogeneous(h, planes, cam, target, c, offsets, extra_planes=extra, hiz=hiz)
+    if counting_passes:
+        # the counts are sums over depth-passing fragments, straight from a
+        # symbolic stream in chunks (raster.rasterize.FragmentChunks)
+        hiz = hz or _hiz.build(zbuf, target, background=False)
+        frags = rasterize_homogeneous(h, planes, cam, target, c, offsets, extra_planes=behind, hiz=hiz,
+                                      materialize=False, chunk=MASK_CHUNK)
+        count = frags.fragment_count if isinstance(frags, rasterize.FragmentChunks) else len(frags)
+        wrap = mi.UInt32((1 << bits) - 1 if bits < 32 else 0xFFFFFFFF)
+        if complement:
+            total = _near_plane_containment(vol, lights, cam, target)
+            if total is None:
+                total = _corner_crossings(vol, cam, target, N, face_offsets)
+            st = _zfail_by_complement(frags, vol, zbuf, total, size, N, wrap)
+        elif method == "zpass":
+            # front faces INCR_WRAP, back faces DECR_WRAP where the depth test passes
+            st = _passing_count(frags, vol, zbuf, size, N, +1, -1) & wrap
+        else:
+            # INVERT with write mask 1 on either face: the parity of the passing ones
+            st = _passing_count(frags, vol, zbuf, size, N, 1, 1) & 1
+        dr.eval(st)
+        return Mask(st, st != 0, count)
+    frags = rasterize_homogeneous(h, planes, cam, target, c, offsets)
     if N > 1 and len(frags):
         # one stencil (and a copy of the depth buffer) per light
         light = dr.gather(mi.UInt32, vol.light, frags.tri)
         frags = rasterize.Fragments(frags.sample + light * size, frags.tri, frags.depth, frags.front)
         zbuf = dr.gather(mi.UInt64, zbuf, dr.arange(mi.UInt32, size * N) % size)
-    if complement:
-        total = _near_plane_containment(vol, lights, cam, target)
-        if total is None:
-            total = _corner_crossings(vol, cam, target, N, face_offsets)
-        st = _zfail_by_complement(frags, zbuf, total, size, N, bits)
-        return Mask(st, st != 0, len(frags))
     res = _stencil.draw(frags, state, zbuf, _stencil.clear(size * N))
     return Mask(res.stencil, res.stencil != 0, len(frags))
+
+
+def _passing_count(frags, vol, zbuf, size, N, front, back):
+    """UInt32 per (light, sample): the sum of ``front`` / ``back`` (wrapping)
+    over the fragments of ``frags`` (Fragments or FragmentChunks) that pass the
+    depth test ``less`` against ``zbuf`` (one buffer for every light)."""
+    count = dr.zeros(mi.UInt32, size * N)
+    d_front, d_back = mi.UInt32(front & 0xFFFFFFFF), mi.UInt32(back & 0xFFFFFFFF)
+    for f, ok in rasterize.stream_parts(frags):
+        passing = ok & (f.depth < rasterize.depth_of(zbuf, f.sample))
+        slot = f.sample if N == 1 else f.sample + dr.gather(mi.UInt32, vol.light, f.tri) * size
+        dr.scatter_reduce(dr.ReduceOp.Add, count, dr.select(f.front, d_front, d_back), slot, passing,
+                          mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Add))
+    return count
 
 
 def _corner_crossings(vol, camera, target, N, face_offsets=None):
@@ -873,7 +908,7 @@ def _near_plane_containment(vol, lights, camera, target):
     return mi.UInt32(per[:, 0].astype(np.int64).astype(np.uint32))
 
 
-def _zfail_by_complement(frags, zbuf, total, size, N, bits):
+def _zfail_by_complement(frags, vol, zbuf, total, size, N, wrap):
     """Depth-fail counts from the depth-passing fragments.
 
     With no volume polygon cutting the visible part of the near plane, every
@@ -883,19 +918,11 @@ def _zfail_by_complement(frags, zbuf, total, size, N, bits):
     plane there, the same for every sample (``total``, per light, from
     :func:`_near_plane_containment`, :func:`_corner_crossings`).  Hence sum
     over failing = total - sum over passing, exactly (in wrapping UInt32, then
-    masked to ``bits``, as GL's INCR_WRAP / DECR_WRAP give), and fragments
+    masked by ``wrap``, as GL's INCR_WRAP / DECR_WRAP give), and fragments
     that fail need not be drawn."""
-    count = dr.zeros(mi.UInt32, size * N)
-    if len(frags):
-        stored = rasterize.depth_of(zbuf, frags.sample)
-        passing = frags.depth < stored
-        delta = dr.select(frags.front, mi.UInt32(0xFFFFFFFF), mi.UInt32(1))
-        dr.scatter_reduce(dr.ReduceOp.Add, count, delta, frags.sample, passing,
-                          mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Add))
+    count = _passing_count(frags, vol, zbuf, size, N, -1, +1)
     base = dr.gather(mi.UInt32, total, dr.arange(mi.UInt32, size * N) // size)
-    st = (base - count) & mi.UInt32((1 << bits) - 1 if bits < 32 else 0xFFFFFFFF)
-    dr.eval(st)
-    return st
+    return (base - count) & wrap
 
 
 def idle_sheets(data, target, zbuf, lights, c=None):

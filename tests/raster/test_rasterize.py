@@ -352,3 +352,31 @@ def test_fragment_chunks_hold_the_same_fragments(chunk):
     theirs = rows(ref)
     assert len(theirs) > 5000
     assert np.array_equal(np.unique(mine, axis=0), np.unique(theirs, axis=0)) and len(mine) == len(theirs)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_depth_pass_without_fragments_equals_the_full_one(threads):
+    """geometry_pass(keep_fragments=False) (fragments in chunks, straight into
+    the depth test) against the pass that writes its fragments out: the same
+    depth buffer, bit for bit, with the near plane cutting the ground, 2x2
+    samples and decal priorities."""
+    import importlib
+    R = importlib.import_module("raster.render")
+    sc = scene({"ground": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(3)},
+                "decal": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(0.8)},
+                "box": {"type": "cube", "to_world": T().translate([0, 0.5, 0]).rotate([0, 1, 0], 30).scale(0.5)}},
+               sensor(origin=(0.3, 0.4, 2.0), target=(0, 0.2, 0), res=(64, 48), spp=4))
+    data = rs.load(sc)
+    target = rr.Target(64, 48, 2)
+    before = dr.thread_count()
+    try:
+        dr.set_thread_count(threads)
+        for priority in (None, {"decal": 1}):
+            _, full = R.geometry_pass(data, target, priority=priority)
+            none, cut = R.geometry_pass(data, target, priority=priority, keep_fragments=False)
+            assert none is None
+            a, b = np.asarray(full), np.asarray(cut)
+            assert (a != rr.EMPTY).mean() > 0.5
+            assert np.array_equal(a, b)
+    finally:
+        dr.set_thread_count(before)
