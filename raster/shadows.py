@@ -124,12 +124,12 @@ class ShadowPass:
         """(kind, position or direction towards the light) of sample ``k`` of
         ``light``, read from ``ds``; the first sample of an area or environment
         emitter is checked to be the same in every lane."""
+        known = _delta_light(light)
+        if known is not None:
+            return known                  # from the emitter's parameters: no read-back
         i = self._first_valid()
         if i < 0:
             return None
-        known = _delta_light(light)
-        if known is not None:
-            return known
         directional = light.kind in ("directional", "infinite")
         src = ds.d if directional else ds.p
         v = np.array(dr.gather(mi.Point3f, mi.Point3f(src), mi.UInt32(i)), dtype=np.float64).reshape(3)
