@@ -31,8 +31,6 @@ pixels where ``stencil != 0`` differs), printed once per scene.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 SPOT = ((2.0, 3.5, 2.5), (0.0, 0.2, 0.0), 40.0)     # position, target, cutoff (degrees)
