@@ -87,10 +87,9 @@ def _case(n_triangles, res, threads, repeat=5):
 
 
 def run():
-    import drjit as dr
-    default_threads = dr.thread_count()
+    from benchmarks.timing import thread_count_restored
     rows = []
-    try:
+    with thread_count_restored():
         for tris in (2_000, 20_000):
             for threads in (1, 2):
                 (ours, ref), n = _case(tris, 512, threads)
@@ -101,6 +100,4 @@ def run():
         for res in (256, 1024, 2048):
             (ours, ref), n = _case(20_000, res, 2, repeat=3)
             rows.append((f"scaling: {res}^2 at {n / 1000:.0f}k tris, 2 thr", ours, ref))
-    finally:
-        dr.set_thread_count(default_threads)
     return rows

@@ -171,16 +171,13 @@ def _map_rows(n_triangles, res, threads, repeat, size=1024):
 
 
 def run():
-    import drjit as dr
-    default_threads = dr.thread_count()
+    from benchmarks.timing import thread_count_restored
     rows = []
-    try:
+    with thread_count_restored():
         for tris in (2_000, 20_000):
             for threads in (1, 2):
                 rows += _volume_rows(tris, 512, threads, repeat=7)
         for tris in (2_000, 20_000):
             for threads in (1, 2):
                 rows += _map_rows(tris, 512, threads, repeat=7)
-    finally:
-        dr.set_thread_count(default_threads)
     return rows

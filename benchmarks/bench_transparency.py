@@ -86,10 +86,10 @@ def run():
 
     import raster
     from benchmarks import gl
+    from benchmarks.timing import thread_count_restored
 
-    default_threads = dr.thread_count()
     rows = []
-    try:
+    with thread_count_restored():
         dr.set_thread_count(2)
         with gl.Worker(threads=2, width=RES, height=RES) as w:
             for count in LAYER_COUNTS:
@@ -114,6 +114,4 @@ def run():
                     t_ours, t_gl = gl.time_against(ours, w, "depth_peel", o, ts, vp, eye, lights,
                                                    layers=count, repeat=5)
                     rows.append((f"{method} {count} layer(s) {RES}^2, 2 thr", t_ours, t_gl))
-    finally:
-        dr.set_thread_count(default_threads)
     return rows

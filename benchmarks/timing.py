@@ -1,7 +1,19 @@
 """Side-by-side timing helpers for the benchmarks."""
 from __future__ import annotations
 
+import contextlib
 import time
+
+
+@contextlib.contextmanager
+def thread_count_restored():
+    """Leave Dr.Jit's thread count as it was after a benchmark that sets its own."""
+    import drjit as dr
+    before = dr.thread_count()
+    try:
+        yield
+    finally:
+        dr.set_thread_count(before)
 
 
 def best_of(fn, repeat: int = 5, warmup: int = 2) -> float:
