@@ -437,12 +437,16 @@ def depth_keys(frags: Fragments) -> mi.UInt64:
 
 def depth_test(frags: Fragments, zbuf: mi.UInt64, active=None) -> mi.UInt64:
     """The nearest fragment per sample: atomic min of packed keys into ``zbuf``
-    (a new buffer is returned; ``zbuf`` is not modified).  ``active`` masks
-    fragments (e.g. by front/back facing)."""
+    (a new buffer is returned; ``zbuf`` is not modified).  ``frags``:
+    :class:`Fragments` or :class:`FragmentChunks`; ``active`` masks the
+    fragments of a :class:`Fragments` stream (e.g. by front/back facing)."""
     out = mi.UInt64(zbuf)
     if len(frags) == 0:
         return out
     if isinstance(frags, FragmentChunks):
+        if active is not None:
+            raise ReliefError("raster.rasterize.depth_test: active: a per-fragment mask needs a Fragments "
+                              "stream, got FragmentChunks")
         parts = frags.parts
         valid = [a & (f.depth > 0) & dr.isfinite(f.depth) for f, a in zip(frags.parts, frags.active)]
     else:
