@@ -191,6 +191,23 @@ class SceneSphere:
             self.set_from_scene(scene)
         return self.known
 
+    def for_rays(self, emitter, name: str) -> "SceneSphere":
+        """This sphere for ``sample_ray``, warning once when no scene was found."""
+        if not self.refresh(emitter) and not self.warned:
+            self.warned = True
+            mi.Log(mi.LogLevel.Warn, f"{name}: scene not found while tracing sample_ray; using the "
+                   "unit bounding sphere (call mitsuba_plugins.envmap.attach_scene(scene))")
+        return self
+
+    def ray_origin(self, d, sample2):
+        """Where an emitted ray along the world direction ``d`` starts: a point
+        of the sphere's disk perpendicular to ``d``, one radius behind the
+        centre (the built-in takes the disk across the local direction, which
+        differs under a rotation)."""
+        offset = mi.warp.square_to_uniform_disk_concentric(sample2)
+        perp = mi.Frame3f(-d).to_world(mi.Vector3f(offset.x, offset.y, 0.0))
+        return self.center + (perp - d) * self.radius
+
 
 def scene_bsphere(scene: mi.Scene):
     """(center, radius) as the built-in envmap's ``set_scene`` computes them."""

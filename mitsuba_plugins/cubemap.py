@@ -281,17 +281,11 @@ def _build():
             return dr.select(active, self._pdf_from(pmf, dr.fma(s, 2.0, -1.0), dr.fma(t, 2.0, -1.0)), 0.0)
 
         def sample_ray(self, time, wavelength_sample, sample2, sample3, active=True):
-            sph = self._relief_sphere
-            if not sph.refresh(self) and not sph.warned:
-                sph.warned = True
-                mi.Log(mi.LogLevel.Warn, f"{NAME}: scene not found while tracing sample_ray; using the "
-                       "unit bounding sphere (call mitsuba_plugins.envmap.attach_scene(scene))")
-            offset = mi.warp.square_to_uniform_disk_concentric(sample2)
+            sph = self._relief_sphere.for_rays(self, NAME)
             face, s, t, d, pdf = self._sample_local(sample3, active)
             active = active & (pdf > 0.0)
             d_global = -dr.normalize(self.m_to_world @ d)
-            perp = mi.Frame3f(-d_global).to_world(mi.Vector3f(offset.x, offset.y, 0.0))
-            origin = sph.center + (perp - d_global) * sph.radius
+            origin = sph.ray_origin(d_global, sample2)
             si = dr.zeros(mi.SurfaceInteraction3f)
             si.time = time
             si.p = origin

@@ -222,22 +222,14 @@ def _build():
             return self.m_warp.eval(uv) * inv_sin * inf.INV_2PI2_F
 
         def sample_ray(self, time, wavelength_sample, sample2, sample3, active=True):
-            sph = self._relief_sphere
-            if not sph.refresh(self) and not sph.warned:
-                sph.warned = True
-                mi.Log(mi.LogLevel.Warn, f"{NAME}: scene not found while tracing sample_ray; using the "
-                       "unit bounding sphere (call mitsuba_plugins.envmap.attach_scene(scene))")
-            offset = mi.warp.square_to_uniform_disk_concentric(sample2)
+            sph = self._relief_sphere.for_rays(self, NAME)
             uv, pdf = self.m_warp.sample(sample3, active=active)
             uv = mi.Point2f(uv.x + self.m_half_texel, uv.y)
             active = active & (pdf > 0.0)
             d, inv_sin = uv_to_direction(uv)
             pdf = pdf * (inv_sin * inf.INV_2PI_F * inf.INV_PI_F)
             d_global = self.m_to_world @ -d
-            # The disk is perpendicular to the world-space direction (the
-            # built-in takes the local one, which differs under a rotation).
-            perp = mi.Frame3f(-d_global).to_world(mi.Vector3f(offset.x, offset.y, 0.0))
-            origin = sph.center + (perp - d_global) * sph.radius
+            origin = sph.ray_origin(d_global, sample2)
             si = dr.zeros(mi.SurfaceInteraction3f)
             si.t = 0.0
             si.time = time
