@@ -1,7 +1,6 @@
 """relief_dielectric / dielectric and relief_filter / mask: path-traced render time, same scene, interleaved."""
 from __future__ import annotations
 
-import drjit as dr
 import mitsuba as mi
 
 from benchmarks.timing import interleaved, render_timer

@@ -1,7 +1,6 @@
 """relief_envmap / envmap and relief_cubemap / envmap: path-traced render time, same scene, interleaved."""
 from __future__ import annotations
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 

@@ -37,8 +37,7 @@ def _reach(r):
 def run():
     fits = _fits()
     rows = []
-    _, renders_a, sec_a = _reach(fits["adam"])
-    hit_a = _reach(fits["adam"])[0]
+    hit_a, renders_a, sec_a = _reach(fits["adam"])
     for method in ("lm", "bfgs"):
         hit, renders, sec = _reach(fits[method])
         r = fits[method]

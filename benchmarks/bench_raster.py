@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from benchmarks.timing import raster_timer
+
 
 def uv_sphere(n_triangles: int, centre=(0.0, 0.6, 0.0), radius: float = 1.0):
     """(positions, normals, faces) of a latitude-longitude sphere with about
@@ -75,14 +77,11 @@ def _case(n_triangles, res, threads, repeat=5):
     meshes = gl.meshes_from_mitsuba(sc)
     lights = gl.lights_from_mitsuba(sc)
 
-    def ours():
-        f = raster.render(data)
-        dr.eval(f.color, f.depth)
-        dr.sync_thread()
+    ours = raster_timer(data)
 
     dr.set_thread_count(threads)
     with gl.Worker(threads=threads, width=res, height=res) as w:
-        ms = [w.mesh(**{k: v for k, v in m.items() if k != "shape_index"}) for m in meshes]
+        ms = [w.mesh(**m) for m in meshes]
         return gl.time_against(ours, w, "shade", ms, vp, eye, lights, repeat=repeat), data.triangle_count
 
 

@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from benchmarks.timing import raster_timer
+
 SPOT = ((2.0, 3.5, 2.5), (0.0, 0.2, 0.0), 40.0)     # position, target, cutoff (degrees)
 BULB = (2.0, 3.0, 3.0)
 
@@ -73,19 +75,15 @@ def _volume_soup(data, method):
 
 def _build_ms(data, method, repeat=5):
     """Best time of building the volume of the bulb without the cache."""
-    import time
-
     import drjit as dr
 
+    from benchmarks.timing import best_of
     from raster import shadow_volume as sv
-    best = float("inf")
-    for _ in range(repeat + 1):
-        t0 = time.perf_counter()
-        vol = sv._build(data, sv.HardLight.point(BULB), caps=(method == "zfail"))
-        dr.eval(vol.p0)
+
+    def build():
+        dr.eval(sv._build(data, sv.HardLight.point(BULB), caps=(method == "zfail")).p0)
         dr.sync_thread()
-        best = min(best, time.perf_counter() - t0)
-    return best * 1e3
+    return best_of(build, repeat=repeat + 1, warmup=0) * 1e3
 
 
 def _volume_rows(n_triangles, res, threads, repeat):
@@ -101,7 +99,7 @@ def _volume_rows(n_triangles, res, threads, repeat):
     sc = _scene(n_triangles, res, "point")
     data = raster.load(sc)
     vp, eye = gl.from_mitsuba_sensor(sc.sensors()[0])
-    meshes = [{k: v for k, v in m.items() if k != "shape_index"} for m in gl.meshes_from_mitsuba(sc)]
+    meshes = gl.meshes_from_mitsuba(sc)
     light = gl.lights_from_mitsuba(sc)[0]
     target = Target(res, res, 1)
     c = data.camera.opaque()
@@ -109,9 +107,9 @@ def _volume_rows(n_triangles, res, threads, repeat):
     dr.set_thread_count(threads)
     with gl.Worker(threads=threads, width=res, height=res) as w:
         ms = [w.mesh(**m) for m in meshes]
+        vols = {}
         for method in ("zpass", "zfail"):
-            soup = _volume_soup(data, method)
-            vol = w.mesh(soup)
+            vol = vols[method] = w.mesh(_volume_soup(data, method))
 
             def ours():
                 _, zbuf = R.geometry_pass(data, target, c=c, hidden=True, keep_fragments=False)
@@ -130,14 +128,9 @@ def _volume_rows(n_triangles, res, threads, repeat):
                       f"one volume build (not cached) {_build_ms(data, method):.2f} ms")
             t = gl.time_against(ours, w, "stencil", ms, vol, vp, method, repeat=repeat)
             rows.append((f"volume {method} mask 512^2 {data.triangle_count / 1000:.0f}k tris, {threads} thr", *t))
-        soup = _volume_soup(data, "zfail")
-        vol = w.mesh(soup)
-
-        def frame():
-            f = raster.render(data, shadows="volume-zfail")
-            dr.eval(f.color, f.depth)
-            dr.sync_thread()
-        t = gl.time_against(frame, w, "shadow_volume_frame", ms, vp, eye, [(light, vol)], "zfail", repeat=repeat)
+        frame = raster_timer(data, shadows="volume-zfail")
+        t = gl.time_against(frame, w, "shadow_volume_frame", ms, vp, eye, [(light, vols["zfail"])], "zfail",
+                            repeat=repeat)
         rows.append((f"volume zfail frame 512^2 {data.triangle_count / 1000:.0f}k tris, {threads} thr", *t))
     return rows
 
@@ -152,7 +145,7 @@ def _map_rows(n_triangles, res, threads, repeat, size=1024):
     sc = _scene(n_triangles, res, "spot")
     data = raster.load(sc)
     vp, eye = gl.from_mitsuba_sensor(sc.sensors()[0])
-    meshes = [{k: v for k, v in m.items() if k != "shape_index"} for m in gl.meshes_from_mitsuba(sc)]
+    meshes = gl.meshes_from_mitsuba(sc)
     pos, tgt, cutoff = SPOT
     light_vp = gl.perspective(2 * cutoff, 1.0, 0.1, 20.0) @ gl.look_at(pos, tgt, (0, 1, 0))
     light = gl.PointLight(pos, (20.0, 20.0, 20.0))
@@ -160,11 +153,7 @@ def _map_rows(n_triangles, res, threads, repeat, size=1024):
     dr.set_thread_count(threads)
     with gl.Worker(threads=threads, width=res, height=res) as w:
         ms = [w.mesh(**m) for m in meshes]
-
-        def ours():
-            f = raster.render(data, shadows="map", shadow_map=settings)
-            dr.eval(f.color, f.depth)
-            dr.sync_thread()
+        ours = raster_timer(data, shadows="map", shadow_map=settings)
         t = gl.time_against(ours, w, "shadow_map", ms, vp, eye, light_vp, light, size=size, bias=1e-3,
                             repeat=repeat)
     return [(f"map {size}^2 + frame 512^2 {data.triangle_count / 1000:.0f}k tris, {threads} thr", *t)]

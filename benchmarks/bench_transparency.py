@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from benchmarks.bench_raster import _mesh
+
 RES = 256
 LAYER_COUNTS = (1, 2, 4, 8, 16)
 METHODS = ("sorted", "multipass", "peel", "exact")
@@ -40,16 +42,6 @@ def _material(k: int):
     filtered = k % 2 == 1
     return {"albedo": albedo, "kt": 0.6, "ot": (0.9, 0.7, 0.5) if filtered else (1.0, 1.0, 1.0),
             "filtered": filtered}
-
-
-def _mesh(name, P, F):
-    import mitsuba as mi
-    m = mi.Mesh(name, len(P), len(F), has_vertex_normals=False)
-    p = mi.traverse(m)
-    p["vertex_positions"] = mi.Float(np.asarray(P, np.float32).ravel())
-    p["faces"] = mi.UInt32(np.asarray(F, np.uint32).ravel())
-    p.update()
-    return m
 
 
 def bench_scene(count: int, res: int = RES):
@@ -86,7 +78,7 @@ def run():
 
     import raster
     from benchmarks import gl
-    from benchmarks.timing import thread_count_restored
+    from benchmarks.timing import raster_timer, thread_count_restored
 
     rows = []
     with thread_count_restored():
@@ -107,10 +99,7 @@ def run():
                         print(f"  {count} layers, {method} vs GL depth peeling ({ref.passes} passes): "
                               f"mean |diff| {diff.mean():.1e}, 99th percentile {np.percentile(diff, 99):.1e}")
                 for method in METHODS:
-                    def ours(method=method):
-                        f = raster.render(data, transparency=method, layers=count)
-                        dr.eval(f.color, f.depth)
-                        dr.sync_thread()
+                    ours = raster_timer(data, transparency=method, layers=count)
                     t_ours, t_gl = gl.time_against(ours, w, "depth_peel", o, ts, vp, eye, lights,
                                                    layers=count, repeat=5)
                     rows.append((f"{method} {count} layer(s) {RES}^2, 2 thr", t_ours, t_gl))

@@ -49,3 +49,17 @@ def render_timer(scene, seed: int = 0):
         dr.eval(mi.render(scene, seed=seed))
         dr.sync_thread()
     return go
+
+
+def raster_timer(data, **kwargs):
+    """A function that rasterizes ``data`` with ``raster.render(data, **kwargs)``
+    and waits for the frame."""
+    import drjit as dr
+
+    import raster
+
+    def go():
+        f = raster.render(data, **kwargs)
+        dr.eval(f.color, f.depth)
+        dr.sync_thread()
+    return go

@@ -88,6 +88,8 @@ from __future__ import annotations
 
 import time
 
+from benchmarks.timing import best_of
+
 from .camera import depth_to_distance, from_mitsuba_sensor, look_at, orthographic, perspective, pixel_rays
 from .renderer import DirectionalLight, Frame, Mesh, PointLight, Renderer, current
 from .scene import lights_from_mitsuba, meshes_from_mitsuba
@@ -107,16 +109,11 @@ def time_pass(pass_fn, repeat: int = 5, *, warmup: int = 2, renderer: Renderer |
     ``renderer`` (default: the last Renderer created), over ``repeat`` runs
     after ``warmup`` untimed ones (the first run compiles llvmpipe's shaders)."""
     r = renderer or current()
-    for _ in range(warmup):
+
+    def run():
         pass_fn()
         r.finish()
-    best = float("inf")
-    for _ in range(max(int(repeat), 1)):
-        t0 = time.perf_counter()
-        pass_fn()
-        r.finish()
-        best = min(best, time.perf_counter() - t0)
-    return best
+    return best_of(run, max(int(repeat), 1), warmup)
 
 
 def time_against(ours_fn, worker: Worker, method: str, *args, repeat: int = 7, warmup: int = 2,

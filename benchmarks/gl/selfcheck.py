@@ -370,7 +370,6 @@ def check_peel_intersecting(r):
     for P, n, alb, kt in quads:
         t = ((P[0] - eye) @ n) / (dirs @ n)
         p = eye + dirs * t[..., None]
-        c0 = P.mean(0)
         ax, av = P[1] - P[0], P[3] - P[0]
         uu = ((p - P[0]) @ ax) / (ax @ ax)
         vv = ((p - P[0]) @ av) / (av @ av)
@@ -379,7 +378,6 @@ def check_peel_intersecting(r):
         nn = np.where(((eye - p) @ n)[..., None] > 0, n, -n)           # two-sided: faces the eye
         I = np.asarray(alb) * INV_PI * E * np.maximum(nn @ Ln, 0)[..., None]
         hits.append((np.where(inside, t, np.inf), edge, (1 - kt) * I, kt))
-    tb = (-3.0 - eye[2]) / dirs[..., 2]
     bg = 0.5 * INV_PI * E * max(np.array([0, 0, 1.0]) @ Ln, 0)
     exp = np.empty((h, w, 3))
     valid = np.ones((h, w), bool)
