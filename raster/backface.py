@@ -85,7 +85,7 @@ def _host_geometry(data):
     return cached
 
 
-def drop_facing(data, camera, c=None) -> mi.Int32 | None:
+def drop_facing(data, camera) -> mi.Int32 | None:
     """Int32 per face for :func:`raster.rasterize.fragments` (``drop_facing``):
     1 drops the face when wound away from the eye, -1 when wound towards it
     (a part wound inwards), 0 keeps it; None when no part qualifies.  The
@@ -101,9 +101,8 @@ def drop_facing(data, camera, c=None) -> mi.Int32 | None:
         M = np.asarray(camera.to_world, np.float64)
         z = (P - M[:3, 3]) @ M[:3, 2]
         near = camera.near * (1.0 + 1e-3)
-        close = np.zeros(len(data.parts), bool)
         used = vpart >= 0
-        np.logical_or.at(close, vpart[used], ~(z[used] > near))
+        close = np.bincount(vpart[used], weights=~(z[used] > near), minlength=len(data.parts)) > 0
         ok &= ~close
     if not ok.any():
         return None

@@ -28,7 +28,7 @@ import mitsuba as mi
 GUARD = 8192
 
 
-def planes(camera, grid_w: int, grid_h: int, scale: float, c=None):
+def planes(camera, grid_w: int, grid_h: int, c=None):
     """Camera-space half spaces a.p + d >= 0 as (ax, ay, az, d) tuples:
     near, far, then the guard band left/right/top/bottom."""
     c = c or camera.opaque()
@@ -109,11 +109,11 @@ def _clip_one_plane(v0, v1, v2, tri, pl):
     return outs[0], outs[1], outs[2], otri
 
 
-def clip(v0, v1, v2, tri, camera, grid_w: int, grid_h: int, scale: float, c=None):
+def clip(v0, v1, v2, tri, camera, grid_w: int, grid_h: int, c=None):
     """Clip camera-space triangles (corners ``v0, v1, v2``, ids ``tri``) against
     :func:`planes`.  Returns the corners and ids of the resulting triangles
     (ids repeat for the pieces of a cut triangle)."""
-    pls = planes(camera, grid_w, grid_h, scale, c)
+    pls = planes(camera, grid_w, grid_h, c)
     finite = dr.isfinite(v0[0]) & dr.isfinite(v0[1]) & dr.isfinite(v0[2]) & \
         dr.isfinite(v1[0]) & dr.isfinite(v1[1]) & dr.isfinite(v1[2]) & \
         dr.isfinite(v2[0]) & dr.isfinite(v2[1]) & dr.isfinite(v2[2])

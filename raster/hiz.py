@@ -37,7 +37,6 @@ class HiZ:
     ``background``: then 0 for such samples)."""
     zmax: mi.UInt32
     blocks: int         # blocks per row
-    width: int          # samples per row
 
 
 def build(zbuf: mi.UInt64, target, *, background: bool = True) -> HiZ:
@@ -52,7 +51,7 @@ def build(zbuf: mi.UInt64, target, *, background: bool = True) -> HiZ:
     key = dr.gather(mi.UInt64, zbuf, target.sample_index(dr.minimum(gx, W - 1), gy))
     # stored depths are positive floats: their bits order as the floats do
     bits = dr.select(key != mi.UInt64(_rasterize.EMPTY), mi.UInt32(key >> 32), _INF_BITS if background else 0)
-    return HiZ(dr.block_reduce(dr.ReduceOp.Max, bits, BLOCK), nb, W)
+    return HiZ(dr.block_reduce(dr.ReduceOp.Max, bits, BLOCK), nb)
 
 
 def from_sample_bits(bits: mi.UInt32, target) -> HiZ | None:
@@ -62,7 +61,7 @@ def from_sample_bits(bits: mi.UInt32, target) -> HiZ | None:
     blocks); else None."""
     if target.n != 1 or target.grid_w % BLOCK:
         return None
-    return HiZ(dr.block_reduce(dr.ReduceOp.Max, bits, BLOCK), target.grid_w // BLOCK, target.grid_w)
+    return HiZ(dr.block_reduce(dr.ReduceOp.Max, bits, BLOCK), target.grid_w // BLOCK)
 
 
 def span_fails(hiz: HiZ, gy, lo, hi, pa, pb, pe):

@@ -229,7 +229,7 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
     dr.eval(c0, c1, c2, pa, pb, pe)
     # Clip with internal ids 0..T-1 (they index planes, flip, offsets); report `tri`.
     k0, k1, k2, ktri = _clip.clip(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target.grid_w,
-                                  target.grid_h, target.n, c)
+                                  target.grid_h, c)
     return _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, (pa, pb, pe), facing_sign, c,
                               tri, depth_offset, hiz=hiz if depth_offset is None else None,
                               drop_facing=drop_facing, materialize=chunk <= 1, chunk=chunk)

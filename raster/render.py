@@ -126,7 +126,7 @@ def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, 
     flip = dr.gather(mi.Bool, data.part_flip, data.face_part)
     offsets = part_offsets(data, priority)
     offsets = None if offsets is None else dr.gather(mi.UInt32, offsets, data.face_part)
-    drop = _backface.drop_facing(data, data.camera, c) if hidden else None
+    drop = _backface.drop_facing(data, data.camera) if hidden else None
     frags = rasterize.fragments(v0, v1, v2, data.camera, target, flip=flip, cull=cull,
                                 depth_offset=offsets, c=c, drop_facing=drop,
                                 chunk=1 if keep_fragments else DEPTH_CHUNK)

@@ -206,7 +206,7 @@ def _render_view(data, v, keep, camera, res, back_faces, ortho=None):
     c = camera.opaque()
     # faces of closed meshes turned away from the light never hold the nearest
     # depth (raster.backface); with back_faces only those are drawn
-    drop = None if back_faces else _backface.drop_facing(data, None if ortho is not None else camera, c)
+    drop = None if back_faces else _backface.drop_facing(data, None if ortho is not None else camera)
     if ortho is not None:
         origin, frame, C = ortho
         o = [dr.opaque(mi.Float, float(x)) for x in origin]
@@ -355,7 +355,7 @@ def lookup(smap: ShadowMap, p, n=None, settings: Settings | None = None, active=
             if vi < 0:
                 continue
             here = face == k
-            lit = dr.select(here, _lookup_view(smap, smap.views[vi], p, tan, settings, r), lit)
+            lit = dr.select(here, _lookup_view(smap, smap.views[vi], p, tan, settings, r, here), lit)
     else:
         lit = _lookup_view(smap, smap.views[0], p, tan, settings, r)
     if active is not None:
@@ -363,7 +363,8 @@ def lookup(smap: ShadowMap, p, n=None, settings: Settings | None = None, active=
     return lit
 
 
-def _lookup_view(smap, view, p, tan, settings, r):
+def _lookup_view(smap, view, p, tan, settings, r, active=True):
+    """Lookup in one view; the texels of lanes not ``active`` are not read."""
     res = smap.resolution
     c = view.camera.opaque()
     X, Y, z, texel, front = _view_coords(view, p, c)
@@ -371,7 +372,7 @@ def _lookup_view(smap, view, p, tan, settings, r):
     zr = z - bias
     ix = mi.Int32(dr.floor(X))
     iy = mi.Int32(dr.floor(Y))
-    inside = front & (ix >= 0) & (ix < res) & (iy >= 0) & (iy < res)
+    inside = active & front & (ix >= 0) & (ix < res) & (iy >= 0) & (iy < res)
     count = dr.zeros(mi.Float, dr.width(z))
     for dy in range(-r, r + 1):
         for dx in range(-r, r + 1):

@@ -302,21 +302,6 @@ class Volume:
         return dr.width(self.kind)
 
 
-def _repeat_by(counts: mi.UInt32):
-    """Indices i repeated counts[i] times (counts small)."""
-    n = dr.width(counts)
-    if n == 0:
-        return dr.zeros(mi.UInt32, 0)
-    off = dr.prefix_reduce(dr.ReduceOp.Add, counts)
-    dr.eval(off)
-    total = int((dr.gather(mi.UInt32, off, n - 1) + dr.gather(mi.UInt32, counts, n - 1))[0])
-    if total == 0:
-        return dr.zeros(mi.UInt32, 0)
-    owner = dr.zeros(mi.UInt32, total)
-    dr.scatter(owner, dr.arange(mi.UInt32, n), off, counts > 0)
-    return dr.prefix_reduce(dr.ReduceOp.Max, owner, exclusive=False)
-
-
 def _empty_volume():
     z3, zf, zu = dr.zeros(mi.Point3f, 0), dr.zeros(mi.Float, 0), dr.zeros(mi.UInt32, 0)
     return Volume(z3, z3, z3, zf, zf, zf, zu, zu, (z3, z3, z3), zu)
@@ -384,7 +369,7 @@ def _build(data, lights, *, caps: bool = True, exclude_parts=()) -> Volume:
         contrib = topo.he_sign * dr.gather(mi.Int32, sigma, topo.he_face)
         dr.scatter_reduce(dr.ReduceOp.Add, c, contrib, topo.he_edge, contrib != 0)
     dr.eval(c)
-    ei = _repeat_by(mi.UInt32(dr.abs(c)))
+    ei = rasterize._expand(mi.UInt32(dr.abs(c)))[0]      # edge ids, each |c| times
     parts = []
     if dr.width(ei):
         e, el = (ei % E, ei // E) if N > 1 else (ei, dr.zeros(mi.UInt32, dr.width(ei)))
@@ -586,17 +571,16 @@ def _proxy(v, zq):
     return mi.Point3f(v[0] * s, v[1] * s, dr.full(mi.Float, zq, dr.width(s)))
 
 
-def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None, info=None, extra_planes=()):
+def rasterize_volume(vol: Volume, camera, target, c=None, face_offsets=None):
     """Fragments of the volume triangles (ids index ``vol``; depth from their
     true planes, +inf for back caps).  ``face_offsets``: UInt32 per scene face,
     the depth offsets (ULPs) of the depth pass, applied to the front caps so
-    that they stay bit-identical to their faces; ``info``, ``extra_planes``:
-    see :func:`rasterize_homogeneous`."""
+    that they stay bit-identical to their faces."""
     c = c or camera.opaque()
     if len(vol) == 0:
         return rasterize._empty()
     h, planes, offsets = _volume_inputs(vol, camera, target, c, face_offsets)
-    return rasterize_homogeneous(h, planes, camera, target, c, offsets, info=info, extra_planes=extra_planes)
+    return rasterize_homogeneous(h, planes, camera, target, c, offsets)
 
 
 def _volume_inputs(vol, camera, target, c, face_offsets=None):
@@ -614,16 +598,15 @@ def _volume_inputs(vol, camera, target, c, face_offsets=None):
     return h, planes, offsets
 
 
-def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, info=None, extra_planes=(),
+def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, extra_planes=(),
                           hiz=None, materialize: bool = True, drop_facing=None, chunk: int = 1):
     """Fragments of triangles with homogeneous camera-space corners ``h`` (three
     lists [x, y, z, w], w = 1 for points, 0 for directions), each with its depth
     plane ``planes`` (:func:`raster.rasterize.depth_planes`) and optional
     ``depth_offset`` (UInt32 ULPs); fragment ids index the input triangles.
     Clipped here against the near plane and the guard band (no far plane), so
-    the rasterizer's own clipper finds every triangle inside.  ``info`` (a
-    dict, optional) receives ``near_cut``: some triangle reaches behind the
-    near plane; ``extra_planes``: more (a, b, c, d) half spaces to clip against;
+    the rasterizer's own clipper finds every triangle inside.
+    ``extra_planes``: more (a, b, c, d) half spaces to clip against;
     ``hiz``: see :func:`raster.rasterize.fragments` (for passes that count
     depth-passing fragments only); ``materialize``, ``drop_facing`` (per
     input triangle), ``chunk``: see :func:`raster.rasterize.fragments_clipped`."""
@@ -654,8 +637,6 @@ def rasterize_homogeneous(h, planes, camera, target, c=None, depth_offset=None, 
     dr.eval(drop, pa, pb, pe)
     counts = hits.numpy()
     counts, n_drop = counts[:-1], int(counts[-1])
-    if info is not None:
-        info["near_cut"] = _cuts_near_rectangle(h, camera, target, c, pls[0], finite)
     crossed = [pl for pl, k in zip(pls, counts[:-1]) if k > 0]
     tri = dr.arange(mi.UInt32, n)
     if crossed:
@@ -756,7 +737,7 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
     cam = data.camera
     N = 1 if isinstance(lights, HardLight) else len(lights)
     size = target.size
-    zmax, idle, behind, hz = _depth_bound_and_idle(data, target, zbuf, lights, c, planes=True)
+    zmax, idle, behind, hz = _depth_bound_and_idle(data, target, zbuf, lights, c)
     if not zmax > 0:
         st = _stencil.clear(size * N)
         return Mask(st, st != 0, 0)
@@ -925,25 +906,22 @@ def _zfail_by_complement(frags, vol, zbuf, total, size, N, wrap):
     return (base - count) & wrap
 
 
-def idle_sheets(data, target, zbuf, lights, c=None):
-    """Planar open parts whose shadow volume holds no visible sample: every
-    visible point is on the lights' side of the sheet's plane (or on it), so
-    the volume behind it changes no count and is not drawn (a floor under its
-    lights).  One pass over the depth buffer for all sheets."""
-    return _depth_bound_and_idle(data, target, zbuf, lights, c)[1]
+def _depth_bound_and_idle(data, target, zbuf, lights, c=None):
+    """(farthest visible camera-space z, or 0 when nothing is visible; the idle
+    sheets; the :class:`raster.hiz.HiZ` of the buffer; the clip planes behind
+    idle sheets) from one kernel over the depth buffer and one reduction each
+    (one host sync).
 
-
-def _depth_bound_and_idle(data, target, zbuf, lights, c=None, planes=False):
-    """(farthest visible camera-space z, or 0 when nothing is visible;
-    :func:`idle_sheets`) from one kernel over the depth buffer and one
-    reduction each (one host sync).  With ``planes``, also the
-    :class:`raster.hiz.HiZ` of the buffer (without background; None where
-    :func:`raster.hiz.from_sample_bits` cannot make it) and the clip planes
-    (homogeneous camera space) of the idle sheets the eye is on the lights'
-    side of: every visible point is on that side too (up to ``eps``), so along
-    an eye ray the volume behind the sheet (by more than ``2 eps``) lies
-    beyond the visible point and fails the depth test (the signed distance
-    is affine along the ray), like the far depth bound."""
+    Idle sheets: planar open parts whose shadow volume holds no visible
+    sample, every visible point being on the lights' side of the sheet's
+    plane (or on it), so the volume behind it changes no count and is not
+    drawn (a floor under its lights).  The HiZ is built without background
+    (None where :func:`raster.hiz.from_sample_bits` cannot make it).  The clip
+    planes (homogeneous camera space) are those of the idle sheets the eye is
+    on the lights' side of: every visible point is on that side too (up to
+    ``eps``), so along an eye ray the volume behind the sheet (by more than
+    ``2 eps``) lies beyond the visible point and fails the depth test (the
+    signed distance is affine along the ray), like the far depth bound."""
     valid, _, z = rasterize.resolve(zbuf)
     # valid depths are positive and finite: their bits order as the floats do,
     # and an integer max reduces faster than a float one
@@ -984,15 +962,13 @@ def _depth_bound_and_idle(data, target, zbuf, lights, c=None, planes=False):
             flags.append(valid & (dist < -eps))
     # the block maxima of raster.hiz come from the same bits (a pass over the
     # buffer saved), and the farthest depth from them
-    hz = _hiz.from_sample_bits(zbits, target) if planes else None
+    hz = _hiz.from_sample_bits(zbits, target)
     dr.eval(zbits if hz is None else hz.zmax, *flags)
     zmax_bits = dr.max(zbits if hz is None else hz.zmax)
     below = [dr.any(f) for f in flags]
     dr.eval(zmax_bits, *below)
     zmax = float(dr.reinterpret_array(mi.Float, zmax_bits)[0])
     idle = [k for (k, *_), b in zip(cand, below) if not bool(b[0])]
-    if not planes:
-        return zmax, idle
     behind = []
     M = data.camera.to_world
     Rn, eye = np.asarray(M[:3, :3], np.float64), np.asarray(M[:3, 3], np.float64)

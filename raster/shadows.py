@@ -95,7 +95,6 @@ class ShadowPass:
         self._lit = {}
         self._first = None
         self._excl = {id(l.emitter): emitter_parts(data, l.emitter) for l in data.lights}
-        self.passes = 0
 
     @property
     def sample_index(self):
@@ -182,7 +181,6 @@ class ShadowPass:
         single = light.samples == 1 and opaque
         if not single:
             dr.eval(S)
-        self.passes += 1
         if opaque:
             key = light.index
             acc = self._lit.get(key)

@@ -60,7 +60,7 @@ def test_culled_depth_pass_equals_the_full_one():
         pa = np.asarray(data.face_part)[(a[~same] & 0xFFFFFFFF).astype(np.int64)]
         pb = np.asarray(data.face_part)[(b[~same] & 0xFFFFFFFF).astype(np.int64)]
         assert np.array_equal(pa, pb)
-        drop = backface.drop_facing(data, data.camera, c)
+        drop = backface.drop_facing(data, data.camera)
         ob = backface.orientation(data)
         assert list(ob) == [0, 1, 1]                    # ground open, cube and sphere closed outwards
         if drop is None:
