@@ -42,7 +42,6 @@ class GBuffer:
     ``p``      position; ``ng``: geometric normal; ``n``: shading normal
     ``uv``     texture coordinates; ``dp_du``, ``dp_dv``: position derivatives
     ``bary``   (b1, b2) perspective-correct barycentrics (b0 = 1 - b1 - b2)
-    ``sample`` UInt32 sample index of each entry (compacted G-buffers), or None
     ``tangent`` interpolated vertex tangent and ``tangent_sign`` (B = sign N x T)
                where the scene has normal-mapped parts, else None
     ``duv_dx`` uv change per pixel step in x (``duv_dy``: in y), if asked for
@@ -61,7 +60,6 @@ class GBuffer:
     dp_du: mi.Vector3f
     dp_dv: mi.Vector3f
     bary: mi.Point2f
-    sample: object = None
     tangent: object = None
     tangent_sign: object = None
     duv_dx: object = None
@@ -201,7 +199,7 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuf
     ns = b0 * n0 + b1 * n1 + b2 * n2
     ns = dr.select(smooth, _safe_normalize(ns, ng), ng)
     UV = data.uvs
-    # Masked gathers: parts without uv (and analytic parts, refined below) read nothing.
+    # Masked gathers: parts without uv read nothing.
     if any_uv:
         uv0 = dr.gather(mi.Point2f, UV, i0, has_uv)
         uv1 = dr.gather(mi.Point2f, UV, i1, has_uv)

@@ -151,7 +151,7 @@ def _part_mask(data, parts):
     return mi.Bool(m)
 
 
-def _frags_of(data, target, c, *, only=None, exclude=None, flip_all=False):
+def _frags_of(data, target, c, *, only=None, exclude=None):
     R = _render_module()
     frags, _ = R.geometry_pass(data, target, c=c)
     if len(frags) == 0:
@@ -162,9 +162,7 @@ def _frags_of(data, target, c, *, only=None, exclude=None, flip_all=False):
         keep &= dr.gather(mi.Bool, _part_mask(data, only), part)
     if exclude is not None:
         keep &= ~dr.gather(mi.Bool, _part_mask(data, exclude), part)
-    idx = dr.compress(keep)
-    g = lambda a: dr.gather(type(a), a, idx)
-    return rasterize.Fragments(g(frags.sample), g(frags.tri), g(frags.depth), g(frags.front))
+    return frags.subset(keep)
 
 
 def _clip_behind(frags, data, target, c, p0, n):
@@ -179,10 +177,7 @@ def _clip_behind(frags, data, target, c, p0, n):
     p = o + d * (frags.depth / cos_axis)
     N = mi.Vector3f(*[dr.opaque(mi.Float, float(x)) for x in n])
     P0 = mi.Point3f(*[dr.opaque(mi.Float, float(x)) for x in p0])
-    keep = dr.dot(p - P0, N) <= 0
-    idx = dr.compress(keep)
-    g = lambda a: dr.gather(type(a), a, idx)
-    return rasterize.Fragments(g(frags.sample), g(frags.tri), g(frags.depth), g(frags.front))
+    return frags.subset(dr.dot(p - P0, N) <= 0)
 
 
 def _reflectance(gb, data, mask, reflectance):
@@ -239,9 +234,9 @@ def render(scene, mirror, *, method: str = "stencil", spp: int = 1, shading: str
     # the inverted model, clipped at the mirror plane
     mdata = mirrored(data, p0, n)
     mfrags = _clip_behind(_frags_of(mdata, target, c, exclude=mparts), mdata, target, c, p0, n)
-    mirror_frags = _frags_of(data, target, c, only=mparts)
     if method == "stencil":
         # 1. the mirror into the stencil buffer only
+        mirror_frags = _frags_of(data, target, c, only=mparts)
         st1 = _stencil.State.both(_stencil.Face(func="always", ref=1, dppass="replace"), stencil_test=True,
                                   depth_test=False, depth_write=False, color_write=False)
         s = _stencil.draw(mirror_frags, st1, rasterize.clear_depth(target), _stencil.clear(target.size)).stencil
@@ -276,7 +271,7 @@ def render(scene, mirror, *, method: str = "stencil", spp: int = 1, shading: str
         inv_vis = valid_all & (tri_all >= T)
         final = dr.select(inv_vis, crefl, color + dr.select(on_mirror, Rm * crefl, 0.0))
     final = R.resolve_samples(target, final)
-    rep = R._representative(target)
+    rep = target.representative_samples()
     valid = dr.gather(mi.Bool, gb.valid, rep)
     part = dr.gather(mi.UInt32, gb.part, rep, valid)
     shape_index = dr.select(valid, dr.gather(mi.Int32, data.part_scene_index, part, valid), -1) \

@@ -93,6 +93,20 @@ class Target:
         px, py = gx // n, gy // n
         return ((py * self.width + px) * n + (gy - py * n)) * n + (gx - px * n)
 
+    def representative_samples(self):
+        """UInt32 per pixel: the sample nearest its centre (the AOVs' sample)."""
+        n = self.n
+        return dr.arange(mi.UInt32, self.width * self.height) * self.spp + (n // 2) * n + n // 2
+
+    def resolve(self, values):
+        """Box filter: mean over the n x n samples of each pixel (pixel-major order)."""
+        if self.spp == 1:
+            return values
+        if dr.depth_v(values) > 1:
+            return type(values)(*[dr.block_sum(values[i], self.spp) * (1.0 / self.spp)
+                                  for i in range(len(values))])
+        return dr.block_sum(values, self.spp) * (1.0 / self.spp)
+
     def sample_position(self, s):
         """Grid position (centre of the sample, in samples) of sample index ``s``."""
         n, spp = self.n, self.n * self.n
@@ -124,6 +138,12 @@ class Fragments:
 
     def __len__(self):
         return dr.width(self.sample)
+
+    def subset(self, keep) -> "Fragments":
+        """The fragments where ``keep`` (Bool per fragment) holds, compacted."""
+        idx = dr.compress(keep)
+        g = lambda a: dr.gather(type(a), a, idx)
+        return Fragments(g(self.sample), g(self.tri), g(self.depth), g(self.front))
 
 
 @dataclass

@@ -55,6 +55,7 @@ from . import interpolate, rasterize
 from . import shading as _shading
 from .reflection import reflect, refract
 from .rasterize import EMPTY
+from .interpolate import _xform, _xform_normal
 from .scene import MESH, SPHERE
 
 
@@ -111,25 +112,16 @@ def dielectrics(data) -> Dielectrics:
     return Dielectrics(mi.Bool(flags), eta, textures, sum(flags))
 
 
-def _to_local(M, v, w):
-    return mi.Vector3f(*[M[i][0] * v[0] + M[i][1] * v[1] + M[i][2] * v[2] + M[i][3] * w for i in range(3)])
-
-
-def _normal_to_world(Minv, v):
-    # normals transform by the inverse transpose: (to_object)^T v
-    return mi.Vector3f(*[Minv[0][i] * v[0] + Minv[1][i] * v[1] + Minv[2][i] * v[2] for i in range(3)])
-
-
 def sphere_exit(data, part, p, t, active):
     """Outward normal where the ray (p, t), started on a sphere part, leaves it."""
     M = dr.gather(mi.Matrix4f, data.part_to_object, part, active)
-    ol, dl = _to_local(M, p, 1.0), _to_local(M, t, 0.0)
+    ol, dl = _xform(M, p, 1.0), _xform(M, t, 0.0)
     A = dr.squared_norm(dl)
     B = dr.dot(ol, dl)
     C = dr.squared_norm(ol) - 1.0
     s = (-B + dr.sqrt(dr.maximum(B * B - A * C, 0.0))) / dr.select(A > 0, A, 1.0)
     local = dr.fma(dl, s, ol)
-    n = _normal_to_world(M, local)
+    n = _xform_normal(M, local)      # to_object^T: the inverse transpose of to_world
     return dr.normalize(n)
 
 
@@ -198,10 +190,10 @@ def radiance(data, target, gb, zbuf, frags, mat: Dielectrics, active, c=None) ->
     return dr.select(active, reflected + dr.select(tir1, 0.0, transmitted), 0.0)
 
 
-def apply(data, target, gb, zbuf, frags, color, c=None, mat: Dielectrics | None = None):
+def apply(data, target, gb, zbuf, frags, color, c=None):
     """``color`` with the samples that see a dielectric replaced by its refracted
     and reflected environment."""
-    mat = mat or dielectrics(data)
+    mat = dielectrics(data)
     if mat.count == 0:
         return color
     active = gb.valid & dr.gather(mi.Bool, mat.refractive, gb.part, gb.valid)

@@ -167,19 +167,8 @@ def gbuffer_pass(data, target: Target, zbuf, c=None, differentials: bool = False
 
 
 def resolve_samples(target: Target, values):
-    """Box filter: mean over the n x n samples of each pixel (pixel-major order)."""
-    if target.spp == 1:
-        return values
-    if dr.depth_v(values) > 1:
-        return type(values)(*[dr.block_sum(values[i], target.spp) * (1.0 / target.spp)
-                              for i in range(len(values))])
-    return dr.block_sum(values, target.spp) * (1.0 / target.spp)
-
-
-def _representative(target: Target):
-    n = target.n
-    k = (n // 2) * n + n // 2
-    return dr.arange(mi.UInt32, target.width * target.height) * target.spp + k
+    """Box filter: mean over the n x n samples of each pixel (:meth:`Target.resolve`)."""
+    return target.resolve(values)
 
 
 def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None,
@@ -277,7 +266,7 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
             data, target, frags, method=transparency, layers=layers, mode=shading, c=c, zbuf=zbuf, gb=gb,
             color=color, phong=phong, xtoon=xtoon, visibility=visibility, texture_filter=texture_filter).color
     color = resolve_samples(target, color)
-    rep = _representative(target)
+    rep = target.representative_samples()
     # AOVs: the representative sample of each pixel
     valid = dr.gather(mi.Bool, gb.valid, rep)
     depth = dr.gather(mi.Float, gb.t, rep)

@@ -135,7 +135,6 @@ class SceneData:
     lights: list = field(default_factory=list)
     environment: object = None
     parts: list = field(default_factory=list)
-    shape_count: int = 0
     has_surface_emitters: bool = False
     tangents: object = None        # mi.Vector3f per vertex (normal-mapped parts), else None
     tangent_signs: object = None   # mi.Float per vertex: B = sign * (N x T)
@@ -180,7 +179,7 @@ class _Builder:
         self.smooth, self.flip, self.kind, self.has_uv = [], [], [], []
         self.to_world, self.to_object = [], []
 
-    def add(self, scene_index, shape, kind, p, n, uv, faces, smooth, flip, to_world, has_uv=None):
+    def add(self, scene_index, shape, kind, p, n, uv, faces, smooth, flip, to_world):
         V, T = dr.width(p[0]), dr.width(faces[0])
         if V == 0 or T == 0:
             return
@@ -188,7 +187,7 @@ class _Builder:
         self.px.append(p[0]); self.py.append(p[1]); self.pz.append(p[2])
         zero = dr.zeros(mi.Float, V)
         n = n if n is not None else (zero, zero, zero)
-        has_uv = uv is not None if has_uv is None else bool(has_uv)
+        has_uv = uv is not None
         uv = uv if uv is not None else (zero, zero)
         self.nx.append(n[0]); self.ny.append(n[1]); self.nz.append(n[2])
         self.u.append(uv[0]); self.v.append(uv[1])
@@ -482,7 +481,7 @@ def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
         part_smooth=mi.Bool(b.smooth), part_flip=mi.Bool(b.flip), part_kind=mi.UInt32(b.kind),
         part_to_world=mats(b.to_world), part_to_object=mats(b.to_object),
         part_two_sided=mi.Bool([_two_sided(p.shape) for p in b.parts]), part_has_uv=mi.Bool(b.has_uv),
-        lights=lights, environment=scene.environment(), parts=b.parts, shape_count=len(shapes),
+        lights=lights, environment=scene.environment(), parts=b.parts,
         has_surface_emitters=any(p.shape.emitter() is not None for p in b.parts))
     data.tangents, data.tangent_signs = _tangents(data)
     return data

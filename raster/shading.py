@@ -325,15 +325,15 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon:
     two_sided = valid & dr.gather(mi.Bool, data.part_two_sided, gb.part, valid)
     toward_viewer = cos_i >= 0
     n_sh = si.sh_frame.n
-    if mode != "bsdf":      # Mitsuba's wrappers perturb the frame themselves in 'bsdf'
-        n_sh = mapped_normals(gb, data, n_sh)
     if mode == "xtoon":
-        return _xtoon(gb, data, si, n_sh, odiff, xtoon or XToon(), valid)
+        return _xtoon(gb, data, si, mapped_normals(gb, data, n_sh), odiff, xtoon or XToon(), valid)
     from .tangent_lighting import TangentSpace
     space = None    # lighting='tangent': L, V, H and N in tangent space (raster.tangent_lighting)
     if lighting == "tangent" and mode in ("lambert", "phong"):
-        space = TangentSpace(gb, data, si.sh_frame)
+        space = TangentSpace(gb, data, si.sh_frame)     # decodes the normal maps itself
         n_sh = space.n
+    elif mode != "bsdf":    # Mitsuba's wrappers perturb the frame themselves in 'bsdf'
+        n_sh = mapped_normals(gb, data, n_sh)
     n_view = dr.select(toward_viewer, n_sh, -n_sh)
     lit_side = valid & (toward_viewer | two_sided)
     op = lambda x: dr.opaque(mi.Float, float(x))    # constants as opaque: no recompiles

@@ -219,10 +219,7 @@ class ShadowPass:
             s = self._lit.get(light.index)
             if s is None:
                 s = dr.full(mi.Float, 1.0, t.size)
-            s = dr.select(self.gb.valid, s, 1.0)
-            if t.spp > 1:
-                s = dr.block_sum(s, t.spp) * (1.0 / t.spp)
-            cols.append(s)
+            cols.append(t.resolve(dr.select(self.gb.valid, s, 1.0)))
         if L == 0:
             return mi.TensorXf(dr.zeros(mi.Float, 0), shape=(H, W, 0))
         # interleave to (H, W, L)
@@ -236,8 +233,7 @@ class ShadowPass:
         """(H, W) mi.TensorXu: the stencil of the last volume pass at each pixel's
         representative sample (zeros when no volume pass ran)."""
         t = self.target
-        n = t.n
-        rep = dr.arange(mi.UInt32, t.width * t.height) * t.spp + (n // 2) * n + n // 2
+        rep = t.representative_samples()
         s = self.stencil if self.stencil is not None else dr.zeros(mi.UInt32, t.size)
         return mi.TensorXu(dr.gather(mi.UInt32, s, rep), shape=(t.height, t.width))
 

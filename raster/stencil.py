@@ -231,10 +231,7 @@ def _stored_depth(zbuf, samples):
 def _cull(frags, cull):
     if cull is None or len(frags) == 0:
         return frags
-    keep = frags.front if cull == "back" else ~frags.front
-    idx = dr.compress(keep)
-    g = lambda a: dr.gather(type(a), a, idx)
-    return rasterize.Fragments(g(frags.sample), g(frags.tri), g(frags.depth), g(frags.front))
+    return frags.subset(frags.front if cull == "back" else ~frags.front)
 
 
 # -- order-independence --------------------------------------------------------
