@@ -83,6 +83,41 @@ class Material:
     normal_map: object = None
     normal_map_modes: tuple = None
 
+    def texture(self, slot: str):
+        """The :class:`raster.texture.Texture` of ``slot`` ('reflectance' or
+        'normal_map').  Kept while the Mitsuba texture's parameters are the same
+        values and carry no gradients, so that neither the 8-bit decoding
+        choice nor the mip pyramid is redone every frame; with gradients it is
+        built anew, each frame on its own AD graph."""
+        from .texture import Texture
+        src = getattr(self, slot)
+        params = mi.traverse(src)
+        values = [params[k] for k in params.keys()]
+        build = lambda: Texture.from_mitsuba(src, *getattr(self, slot + "_modes"))
+        if any(dr.grad_enabled(v) for v in values if dr.is_array_v(v)):
+            return build()
+        key = tuple(_value_key(v) for v in values)
+        cache = self.__dict__.setdefault("_relief_textures", {})
+        hit = cache.get(slot)
+        if hit is None or hit[0] != key:
+            # the pinned values keep their variable ids from being reused
+            hit = cache[slot] = (key, build(), values)
+        return hit[1]
+
+
+def _value_key(v):
+    """A parameter value's identity: the Dr.Jit variable of an array, the
+    entries of a scalar transform or number."""
+    if dr.is_tensor_v(v):
+        return ("var", v.array.index)
+    if hasattr(v, "matrix"):
+        return ("mat", np.asarray(v.matrix, np.float64).tobytes())
+    if dr.is_array_v(v) and dr.depth_v(v) == 1 and dr.is_jit_v(v):
+        return ("var", v.index)
+    if dr.is_array_v(v):
+        return ("arr", tuple(_value_key(v[i]) for i in range(len(v))))
+    return ("val", repr(v))
+
 
 @dataclass
 class Light:

@@ -257,12 +257,11 @@ def diffuse_reflectance(gb, data, si, bsdf, texture_filter: str = "mitsuba"):
     if od is None:
         od = bsdf.eval_diffuse_reflectance(si, gb.valid)
     if texture_filter == "trilinear" and gb.duv_dx is not None:
-        from .texture import Texture
         for k, part in enumerate(data.parts):   # one masked lookup per textured part
             m = part.material
             if m is None or m.reflectance is None:
                 continue
-            tex = Texture.from_mitsuba(m.reflectance, *m.reflectance_modes)
+            tex = m.texture("reflectance")
             active = _part_mask(gb, k)
             val = tex.sample(gb.uv, gb.duv_dx, gb.duv_dy, active)
             val = mi.Spectrum(val) if tex.channels in (1, 3) else mi.Spectrum(val[0])
@@ -276,14 +275,13 @@ def mapped_normals(gb, data, n):
     if gb.tangent is None:
         return n
     from .tangent import orthonormalize
-    from .texture import Texture
     T, B, N, _ = orthonormalize(gb.tangent, n, sign=gb.tangent_sign)
     for k, part in enumerate(data.parts):
         m = part.material
         if m is None or m.normal_map is None:
             continue
         active = _part_mask(gb, k)
-        tex = Texture.from_mitsuba(m.normal_map, *m.normal_map_modes)
+        tex = m.texture("normal_map")
         rgb = tex.sample(gb.uv, active=active)
         c = [2.0 * rgb[i] - 1.0 for i in range(3)]    # n = 2 rgb - 1 in (T, B, N)
         pert = T * c[0] + B * c[1] + N * c[2]

@@ -41,7 +41,6 @@ class TangentSpace:
     frame at the samples (:func:`raster.shading.surface_interaction`)."""
 
     def __init__(self, gb, data, sh_frame):
-        from .texture import Texture
         T, B, N = mi.Vector3f(sh_frame.s), mi.Vector3f(sh_frame.t), mi.Vector3f(sh_frame.n)
         n_ts = dr.zeros(mi.Vector3f, dr.width(gb.valid)) + mi.Vector3f(0.0, 0.0, 1.0)
         if gb.tangent is not None:
@@ -51,7 +50,7 @@ class TangentSpace:
                 if m is None or m.normal_map is None:
                     continue
                 active = gb.valid & (gb.part == k)
-                tex = Texture.from_mitsuba(m.normal_map, *m.normal_map_modes)
+                tex = m.texture("normal_map")
                 rgb = tex.sample(gb.uv, active=active)
                 c = mi.Vector3f(*[2.0 * rgb[i] - 1.0 for i in range(3)])   # n = 2 rgb - 1
                 n2 = dr.squared_norm(c)

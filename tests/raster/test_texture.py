@@ -232,3 +232,35 @@ def test_gradients_reach_scene_parameters():
     np.testing.assert_array_equal(grad, expected)
     with pytest.raises(ReliefError, match="no texture parameters"):
         Texture.from_params(params, "s.bsdf.nothing")
+
+
+def test_material_textures_are_kept_until_their_parameters_change():
+    """raster.scene.Material.texture: the same Texture while the bitmap stays
+    as it is; a parameter update (data, to_uv) or gradients make a new one,
+    equal to a fresh import of the updated scene."""
+    import raster
+    arr = ARRAYS["rgb_f32"]
+    plane = {"type": "rectangle", "bsdf": {"type": "diffuse", "reflectance": {
+        "type": "bitmap", "bitmap": mi.Bitmap(arr), "filter_type": "bilinear"}}}
+    sensor = {"type": "perspective", "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 3], target=[0, 0, 0],
+                                                                                up=[0, 1, 0]),
+              "film": {"type": "hdrfilm", "width": 24, "height": 16}}
+    scene = mi.load_dict({"type": "scene", "plane": plane, "sensor": sensor})
+    data = raster.load(scene)
+    m = data.parts[0].material
+    a = m.texture("reflectance")
+    assert m.texture("reflectance") is a
+    params = mi.traverse(scene)
+    params["plane.bsdf.reflectance.data"] = mi.TensorXf(np.ascontiguousarray(arr[::-1]))
+    params.update()
+    b = m.texture("reflectance")
+    assert b is not a
+    np.testing.assert_array_equal(np.asarray(b.data), arr[::-1])
+    frame = raster.render(data, texture_filter="trilinear")
+    fresh = raster.render(mi.load_dict({"type": "scene", "sensor": sensor, "plane": {
+        **plane, "bsdf": {"type": "diffuse", "reflectance": {"type": "bitmap", "bitmap": mi.Bitmap(
+            np.ascontiguousarray(arr[::-1])), "filter_type": "bilinear"}}}}), texture_filter="trilinear")
+    np.testing.assert_allclose(np.asarray(frame.color), np.asarray(fresh.color), atol=1e-6)
+    dr.enable_grad(params["plane.bsdf.reflectance.data"])
+    params.update()
+    assert m.texture("reflectance") is not m.texture("reflectance")
