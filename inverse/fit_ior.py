@@ -107,7 +107,7 @@ def fit_ior(scene, target, param, *, init, method="lm", spp=0, seed=0, max_steps
     Bad input raises :class:`ReliefError` before anything is rendered.
     """
     target, init = _validate(scene, target, param, init, method, spp, checkpoint_every, checkpoint, resume)
-    from .checkpoint import load_checkpoint, save_checkpoint
+    from .checkpoint import load_checkpoint
     from .jax_bridge import DrJitRenderer
 
     steps = int(max_steps if max_steps is not None else _DEFAULT_STEPS[method])
@@ -214,7 +214,7 @@ def _optimistix(run, init, method, rtol, atol, saved):
     import jax
     import jax.numpy as jnp
     import optimistix as optx
-    from .jax_bridge import DrJitRenderer, jvp_function  # noqa: F401
+    from .jax_bridge import jvp_function
 
     renderer, target = run.renderer, run.target
     n = float(target.size)

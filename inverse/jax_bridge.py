@@ -29,6 +29,8 @@ import mitsuba as mi
 
 from mitsuba_plugins import ReliefError
 
+from .targets import film_shape
+
 
 def param_size(value) -> int:
     """Number of scalars of a traverse parameter (a Float, a 3-vector, ...)."""
@@ -54,18 +56,11 @@ class DrJitRenderer:
         self.n = sum(self.sizes)
         self.seed, self.spp, self.sensor = int(seed), int(spp), sensor
         self.integrator = integrator if integrator is not None else scene.integrator()
-        film = scene.sensors()[sensor].film()
-        w, h = film.crop_size()
-        self.shape = (int(h), int(w), int(film.base_channels_count()))
+        self.shape = film_shape(scene.sensors()[sensor])
         self.renders = 0                    # Dr.Jit render passes so far
         self._last = None                   # (x, image, jacobian) of the last forward pass
 
     # -- parameter vector <-> scene ----------------------------------------------
-    def value(self) -> np.ndarray:
-        return np.concatenate([np.asarray(dr.ravel(self.params[k]) if dr.depth_v(self.params[k]) > 1
-                                          else self.params[k], dtype=np.float64).ravel()
-                               for k in self.keys])
-
     def _set(self, x, grad: bool = False):
         x = np.asarray(x, dtype=np.float64).ravel()
         if x.size != self.n:

@@ -50,27 +50,21 @@ INV_2PI_F = f32(1.0 / (2.0 * np.pi))
 INV_PI_F = f32(1.0 / np.pi)
 
 
-def read_image(props: mi.Properties, plugin: str, name: str = "filename",
-               bitmap_name: str | None = "bitmap", required: bool = True):
-    """Linear float32 RGB pixels (H, W, 3) of ``props[bitmap_name]`` (an
-    ``mi.Bitmap``) or of the image file ``props[name]``; ``None`` when neither
-    is given and ``required`` is false."""
-    has_bitmap = bitmap_name is not None and bitmap_name in props
-    if has_bitmap and name in props:
-        raise ReliefError(f"{plugin}: parameters '{bitmap_name}' and '{name}': give one, not both")
-    if has_bitmap:
-        bmp = props[bitmap_name]
+def read_image(props: mi.Properties, plugin: str):
+    """Linear float32 RGB pixels (H, W, 3) of ``props['bitmap']`` (an
+    ``mi.Bitmap``) or of the image file ``props['filename']``."""
+    if "bitmap" in props and "filename" in props:
+        raise ReliefError(f"{plugin}: parameters 'bitmap' and 'filename': give one, not both")
+    if "bitmap" in props:
+        bmp = props["bitmap"]
         if not isinstance(bmp, mi.Bitmap):
-            raise fail(plugin, bitmap_name, "an mi.Bitmap", type(bmp).__name__)
-        param = bitmap_name
-    elif name in props:
-        bmp = load_bitmap(props[name], plugin, name)
-        param = name
+            raise fail(plugin, "bitmap", "an mi.Bitmap", type(bmp).__name__)
+        param = "bitmap"
+    elif "filename" in props:
+        bmp = load_bitmap(props["filename"], plugin, "filename")
+        param = "filename"
     else:
-        if not required:
-            return None
-        what = f"'{name}' (an image file)" + (f" or '{bitmap_name}' (an mi.Bitmap)" if bitmap_name else "")
-        raise ReliefError(f"{plugin}: parameter {what} is required")
+        raise ReliefError(f"{plugin}: parameter 'filename' (an image file) or 'bitmap' (an mi.Bitmap) is required")
     return bitmap_to_rgb(bmp, plugin, param)
 
 

@@ -149,9 +149,6 @@ def _build():
                          mi.ParamFlags.Differentiable | mi.ParamFlags.Discontinuous)
             callback.put("scale", self.scale, mi.ParamFlags.NonDifferentiable)
 
-        def parameters_changed(self, keys):
-            pass
-
         def to_string(self):
             return (f"ReliefBumpMap[\n  mode = {self.mode},\n"
                     f"  nested_bsdf = {_props.indent(self.nested)},\n"

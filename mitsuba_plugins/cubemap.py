@@ -73,12 +73,7 @@ def read_faces(props: mi.Properties) -> np.ndarray:
         raise ReliefError(f"{NAME}: parameters {cross + given}: give a cross image "
                           "('filename' or 'bitmap') or six faces (px, nx, py, ny, pz, nz), not both")
     if cross:
-        img = inf.read_image(props, NAME)
-        h, w = img.shape[:2]
-        if w % 4 or h % 3 or w // 4 != h // 3:
-            raise fail(NAME, cross[0], "a horizontal-cross image of 4N x 3N pixels (aspect 4:3)",
-                       f"{w} x {h} pixels")
-        return ec.cross_to_faces(img, NAME)
+        return ec.cross_to_faces(inf.read_image(props, NAME), f"{NAME}: parameter '{cross[0]}'")
     if not given:
         raise ReliefError(f"{NAME}: parameter 'filename' (a horizontal-cross image) or the six faces "
                           "px, nx, py, ny, pz, nz is required")

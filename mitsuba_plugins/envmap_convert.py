@@ -169,11 +169,11 @@ def pad_faces(faces) -> np.ndarray:
 
 # -- lookups ----------------------------------------------------------------
 
-def cube_lookup(faces, d, padded=None) -> np.ndarray:
+def cube_lookup(faces, d) -> np.ndarray:
     """Bilinear radiance of a cube map (6, n, n, C) along directions (..., 3),
     exactly as ``relief_cubemap`` filters it (up to float rounding)."""
     faces = np.asarray(faces, np.float32)
-    p = pad_faces(faces) if padded is None else padded
+    p = pad_faces(faces)
     n = faces.shape[1]
     f, s, t = direction_to_face(d)
     x = np.clip(s, 0.0, 1.0) * n + 0.5

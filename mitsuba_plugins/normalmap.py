@@ -72,9 +72,6 @@ def _build():
             callback.put("normalmap", self.normalmap,
                          mi.ParamFlags.Differentiable | mi.ParamFlags.Discontinuous)
 
-        def parameters_changed(self, keys):
-            pass
-
         def to_string(self):
             return (f"ReliefNormalMap[\n  nested_bsdf = {_props.indent(self.nested)},\n"
                     f"  normalmap = {_props.indent(self.normalmap)},\n"
