@@ -13,6 +13,8 @@ from __future__ import annotations
 import mitsuba as mi
 import numpy as np
 
+from .common import camera
+
 ETA_KEY = "glass.bsdf.eta"
 
 
@@ -33,10 +35,7 @@ def scene(res=32, spp=16, eta=1.5, builtin=False, integrator=None, max_depth=6, 
     d = {
         "type": "scene",
         "integrator": {"type": integrator, "max_depth": int(max_depth)},
-        "sensor": {"type": "perspective", "fov": 35,
-                   "to_world": T().look_at(origin=[0, 0, 4], target=[0, 0, 0], up=[0, 1, 0]),
-                   "film": {"type": "hdrfilm", "width": res[0], "height": res[1], "rfilter": {"type": "box"}},
-                   "sampler": {"type": "independent", "sample_count": int(spp)}},
+        "sensor": camera(origin=(0, 0, 4), target=(0, 0, 0), fov=35, res=res, spp=int(spp)),
         "glass": {"type": "sphere", "radius": 0.8, "bsdf": bsdf},
         "env": {"type": "envmap", "bitmap": mi.Bitmap(environment_pixels())},
     }

@@ -18,6 +18,8 @@ from __future__ import annotations
 import mitsuba as mi
 import numpy as np
 
+from .common import camera
+
 LIGHTS = ("point", "spot", "sun", "area", "all")
 
 
@@ -49,10 +51,7 @@ def scene(res=(320, 240), spp=16, light="point"):
     d = {
         "type": "scene",
         "integrator": {"type": "path", "max_depth": 3},
-        "sensor": {"type": "perspective", "fov": 45,
-                   "to_world": T().look_at(origin=[0.8, 3.6, 4.6], target=[0, 0.3, 0], up=[0, 1, 0]),
-                   "film": {"type": "hdrfilm", "width": res[0], "height": res[1], "rfilter": {"type": "box"}},
-                   "sampler": {"type": "independent", "sample_count": int(spp)}},
+        "sensor": camera(origin=(0.8, 3.6, 4.6), target=(0, 0.3, 0), fov=45, res=res, spp=int(spp)),
         "floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(4),
                   "bsdf": _diffuse((0.6, 0.6, 0.6))},
         "box": {"type": "cube", "to_world": T().translate([0.1, 0.5, 0.3]).rotate([0, 1, 0], 25).scale(0.5),
