@@ -61,52 +61,70 @@ def _dist(pl, p):
 
 def _isect(u, du, w, dw):
     # From the inside vertex u towards the outside vertex w (order matters for watertightness).
-    return dr.fma(w - u, du / (du - dw), u)
+    t = du / (du - dw)
+    return [dr.fma(w[i] - u[i], t, u[i]) for i in range(len(u))]
 
 
 def _sel3(k, a, b, c):
     return dr.select((k == 0), a, dr.select((k == 1), b, c))
 
 
-def _clip_one_plane(v0, v1, v2, tri, pl):
-    d0, d1, d2 = _dist(pl, v0), _dist(pl, v1), _dist(pl, v2)
+def clip_to_plane(v0, v1, v2, tri, d, keep=None):
+    """Triangles with corners ``v0, v1, v2`` (lists of components: x, y, z, and
+    w for homogeneous corners) clipped to the half space where their corners'
+    signed distances ``d`` = (d0, d1, d2) are >= 0: 0, 1 or 2 triangles each
+    (none where ``keep`` is False), ids carried in ``tri``.  Returns the
+    corners (component lists) and ids."""
+    d0, d1, d2 = d
     i0, i1, i2 = d0 >= 0, d1 >= 0, d2 >= 0
     n_in = mi.UInt32(i0) + mi.UInt32(i1) + mi.UInt32(i2)
     # pivot: the lone inside vertex (1 in) or the lone outside vertex (2 in)
     one = (n_in == 1)
-    piv = dr.select(one, dr.select(i0, 0, dr.select(i1, 1, 2)),
-                    dr.select(~i0, 0, dr.select(~i1, 1, 2)))
-    piv = mi.UInt32(piv)
+    piv = mi.UInt32(dr.select(one, dr.select(i0, 0, dr.select(i1, 1, 2)),
+                              dr.select(~i0, 0, dr.select(~i1, 1, 2))))
     k1 = dr.select(piv == 2, 0, piv + 1)
     k2 = dr.select(piv == 0, 2, piv - 1)
-    p, q, r = _sel3(piv, v0, v1, v2), _sel3(k1, v0, v1, v2), _sel3(k2, v0, v1, v2)
+    sel = lambda k: [_sel3(k, v0[i], v1[i], v2[i]) for i in range(len(v0))]
+    p, q, r = sel(piv), sel(k1), sel(k2)
     dp, dq, dr_ = _sel3(piv, d0, d1, d2), _sel3(k1, d0, d1, d2), _sel3(k2, d0, d1, d2)
-    xq = dr.select(one, _isect(p, dp, q, dq), _isect(q, dq, p, dp))
-    xr = dr.select(one, _isect(p, dp, r, dr_), _isect(r, dr_, p, dp))
-    count = dr.select((n_in == 3), 1, dr.select((n_in == 2), 2, dr.select(one, 1, 0)))
-    count = mi.UInt32(count)
+    pick = lambda m, a, b: [dr.select(m, a[i], b[i]) for i in range(len(a))]
+    xq = pick(one, _isect(p, dp, q, dq), _isect(q, dq, p, dp))
+    xr = pick(one, _isect(p, dp, r, dr_), _isect(r, dr_, p, dp))
     all_in = (n_in == 3)
+    count = mi.UInt32(dr.select(all_in, 1, dr.select((n_in == 2), 2, dr.select(one, 1, 0))))
+    if keep is not None:
+        count = dr.select(keep, count, 0)
     # first output triangle
-    a0 = dr.select(all_in, v0, dr.select(one, p, xq))
-    a1 = dr.select(all_in, v1, dr.select(one, xq, q))
-    a2 = dr.select(all_in, v2, dr.select(one, xr, r))
+    a0 = pick(all_in, v0, pick(one, p, xq))
+    a1 = pick(all_in, v1, pick(one, xq, q))
+    a2 = pick(all_in, v2, pick(one, xr, r))
     # second output (two inside only): (xq, r, xr)
     off = dr.prefix_reduce(dr.ReduceOp.Add, count)      # exclusive
     dr.eval(off, count)
     n = dr.width(count)
     total = int(off[n - 1] + count[n - 1]) if n else 0
     # every slot is written below (a triangle's pieces fill [off, off + count))
-    outs = [dr.empty(mi.Point3f, total) for _ in range(3)]
+    outs = [[dr.empty(mi.Float, total) for _ in v0] for _ in range(3)]
     otri = dr.empty(mi.UInt32, total)
+    if total == 0:
+        return outs[0], outs[1], outs[2], otri
     m1 = count > 0
     for o, val in zip(outs, (a0, a1, a2)):
-        dr.scatter(o, val, off, m1)
+        for i in range(len(v0)):
+            dr.scatter(o[i], val[i], off, m1)
     dr.scatter(otri, tri, off, m1)
     m2 = (count == 2)
     for o, val in zip(outs, (xq, r, xr)):
-        dr.scatter(o, val, off + 1, m2)
+        for i in range(len(v0)):
+            dr.scatter(o[i], val[i], off + 1, m2)
     dr.scatter(otri, tri, off + 1, m2)
     return outs[0], outs[1], outs[2], otri
+
+
+def _clip_one_plane(v0, v1, v2, tri, pl):
+    corners = [[v[i] for i in range(3)] for v in (v0, v1, v2)]
+    o0, o1, o2, otri = clip_to_plane(*corners, tri, [_dist(pl, v) for v in (v0, v1, v2)])
+    return mi.Point3f(*o0), mi.Point3f(*o1), mi.Point3f(*o2), otri
 
 
 def clip(v0, v1, v2, tri, camera, grid_w: int, grid_h: int, c=None):

@@ -469,64 +469,11 @@ def _hdist(pl, v):
     return out
 
 
-def _hsel(k, a, b, cc):
-    return [dr.select(k == 0, a[i], dr.select(k == 1, b[i], cc[i])) for i in range(4)]
-
-
-def _hisect(u, du, w, dw):
-    # from the inside vertex u towards the outside vertex w: shared edges agree exactly
-    t = du / (du - dw)
-    return [dr.fma(w[i] - u[i], t, u[i]) for i in range(4)]
-
-
 def _hclip_plane(v0, v1, v2, tri, pl, keep=None):
     """Triangles (homogeneous corners) clipped to the half space ``pl`` >= 0:
-    0, 1 or 2 triangles each (``keep`` False: none), ids carried in ``tri``."""
-    d0, d1, d2 = _hdist(pl, v0), _hdist(pl, v1), _hdist(pl, v2)
-    i0, i1, i2 = d0 >= 0, d1 >= 0, d2 >= 0
-    n_in = mi.UInt32(i0) + mi.UInt32(i1) + mi.UInt32(i2)
-    one = n_in == 1
-    piv = mi.UInt32(dr.select(one, dr.select(i0, 0, dr.select(i1, 1, 2)),
-                              dr.select(~i0, 0, dr.select(~i1, 1, 2))))
-    k1 = dr.select(piv == 2, 0, piv + 1)
-    k2 = dr.select(piv == 0, 2, piv - 1)
-    p, q, r = _hsel(piv, v0, v1, v2), _hsel(k1, v0, v1, v2), _hsel(k2, v0, v1, v2)
-    dp = dr.select(piv == 0, d0, dr.select(piv == 1, d1, d2))
-    dq = dr.select(k1 == 0, d0, dr.select(k1 == 1, d1, d2))
-    dq_ = dq
-    dr_ = dr.select(k2 == 0, d0, dr.select(k2 == 1, d1, d2))
-    xq1, xr1 = _hisect(p, dp, q, dq_), _hisect(p, dp, r, dr_)       # p inside
-    xq2, xr2 = _hisect(q, dq_, p, dp), _hisect(r, dr_, p, dp)       # p outside
-    xq = [dr.select(one, xq1[i], xq2[i]) for i in range(4)]
-    xr = [dr.select(one, xr1[i], xr2[i]) for i in range(4)]
-    all_in = n_in == 3
-    count = mi.UInt32(dr.select(all_in, 1, dr.select(n_in == 2, 2, dr.select(one, 1, 0))))
-    if keep is not None:
-        count = dr.select(keep, count, 0)
-    a0 = [dr.select(all_in, v0[i], dr.select(one, p[i], xq[i])) for i in range(4)]
-    a1 = [dr.select(all_in, v1[i], dr.select(one, xq[i], q[i])) for i in range(4)]
-    a2 = [dr.select(all_in, v2[i], dr.select(one, xr[i], r[i])) for i in range(4)]
-    off = dr.prefix_reduce(dr.ReduceOp.Add, count)
-    dr.eval(off, count)
-    n = dr.width(count)
-    total = int((dr.gather(mi.UInt32, off, n - 1) + dr.gather(mi.UInt32, count, n - 1))[0]) if n else 0
-    # every slot is written below (a triangle's pieces fill [off, off + count))
-    outs = [[dr.empty(mi.Float, total) for _ in range(4)] for _ in range(3)]
-    if total == 0:
-        return outs[0], outs[1], outs[2], dr.zeros(mi.UInt32, 0)
-    otri = dr.empty(mi.UInt32, total)
-    m1 = count > 0
-    for o, val in zip(outs, (a0, a1, a2)):
-        for i in range(4):
-            dr.scatter(o[i], val[i], off, m1)
-    dr.scatter(otri, tri, off, m1)
-    m2 = count == 2
-    # second triangle of a quad: (xq, r, xr)
-    for o, val in zip(outs, (xq, r, xr)):
-        for i in range(4):
-            dr.scatter(o[i], val[i], off + 1, m2)
-    dr.scatter(otri, tri, off + 1, m2)
-    return outs[0], outs[1], outs[2], otri
+    0, 1 or 2 triangles each (``keep`` False: none), ids carried in ``tri``
+    (:func:`raster.clip.clip_to_plane`)."""
+    return _clip.clip_to_plane(v0, v1, v2, tri, [_hdist(pl, v) for v in (v0, v1, v2)], keep)
 
 
 def _cuts_near_rectangle(h, camera, target, c, near, finite):
