@@ -163,33 +163,12 @@ def _build():
         @staticmethod
         def _face_st(d):
             """GL table: face index, s, t of a local direction (any length)."""
-            ax, ay, az = dr.abs(d.x), dr.abs(d.y), dr.abs(d.z)
-            is_x = (ax >= ay) & (ax >= az)
-            is_y = ~is_x & (ay >= az)
-            ma = dr.select(is_x, ax, dr.select(is_y, ay, az))
-            pos = dr.select(is_x, d.x >= 0, dr.select(is_y, d.y >= 0, d.z >= 0))
-            face = dr.select(is_x, mi.UInt32(0), dr.select(is_y, mi.UInt32(2), mi.UInt32(4)))
-            face = face + dr.select(pos, mi.UInt32(0), mi.UInt32(1))
-            # sc, tc per face (px, nx, py, ny, pz, nz): -z,-y | z,-y | x,z | x,-z | x,-y | -x,-y
-            sc = dr.select(is_x, dr.select(pos, -d.z, d.z), dr.select(is_y, d.x, dr.select(pos, d.x, -d.x)))
-            tc = dr.select(is_x, -d.y, dr.select(is_y, dr.select(pos, d.z, -d.z), -d.y))
-            inv = dr.rcp(ma)
-            return face, dr.fma(sc * inv, 0.5, 0.5), dr.fma(tc * inv, 0.5, 0.5)
+            return ec.cube_face(d)
 
         @staticmethod
         def _st_direction(face, s, t):
             """Local unit direction of a face point, and a, b = 2s - 1, 2t - 1."""
-            a, b = dr.fma(s, 2.0, -1.0), dr.fma(t, 2.0, -1.0)
-            one = mi.Float(1.0)
-            fx = face < 2
-            fy = (face >= 2) & (face < 4)
-            pos = (face & 1) == 0
-            sgn = dr.select(pos, one, -one)
-            # Inverse of the GL table.
-            x = dr.select(fx, sgn, dr.select(fy, a, dr.select(pos, a, -a)))
-            y = dr.select(fx, -b, dr.select(fy, sgn, -b))
-            z = dr.select(fx, dr.select(pos, -a, a), dr.select(fy, dr.select(pos, b, -b), sgn))
-            return dr.normalize(mi.Vector3f(x, y, z)), a, b
+            return ec.cube_direction(face, s, t), dr.fma(s, 2.0, -1.0), dr.fma(t, 2.0, -1.0)
 
         # -- radiance -----------------------------------------------------
         def _lookup(self, face, s, t, wavelengths, active, include_whitepoint=True):

@@ -41,6 +41,8 @@ Lat-long convention: Mitsuba's ``envmap`` (see ``relief_envmap``).
 """
 from __future__ import annotations
 
+import drjit as dr
+import mitsuba as mi
 import numpy as np
 
 from ._setup import ReliefError
@@ -76,6 +78,54 @@ def to_bitmap(img) -> "mi.Bitmap":
 
 
 # -- geometry ---------------------------------------------------------------
+
+def cube_face(direction):
+    """OpenGL cube-map lookup of ``direction`` (Dr.Jit, need not be unit):
+    ``(face, s, t)`` with face in 0..5 = +X, -X, +Y, -Y, +Z, -Z (the
+    component of largest magnitude picks the pair, its sign the face; ties
+    go to x, then y) and s = (sc/|ma| + 1)/2, t = (tc/|ma| + 1)/2 in [0, 1]
+    per the GL table.  (s, t) index a face image like ``raster.texture``:
+    s along columns, t = 0 is row 0 (for the four side faces, the +y edge)."""
+    d = mi.Vector3f(direction)
+    ax, ay, az = dr.abs(d.x), dr.abs(d.y), dr.abs(d.z)
+    use_x = (ax >= ay) & (ax >= az)
+    use_y = ~use_x & (ay >= az)
+    face = dr.select(use_x, dr.select(d.x >= 0, mi.UInt32(0), mi.UInt32(1)),
+                     dr.select(use_y, dr.select(d.y >= 0, mi.UInt32(2), mi.UInt32(3)),
+                               dr.select(d.z >= 0, mi.UInt32(4), mi.UInt32(5))))
+    ma = dr.select(use_x, ax, dr.select(use_y, ay, az))
+    sc, tc = mi.Float(0.0), mi.Float(0.0)
+    for k, (_, _, s_axis, s_sign, t_axis, t_sign) in enumerate(GL_TABLE.tolist()):
+        on = face == k
+        sc = dr.select(on, s_sign * d[s_axis], sc)
+        tc = dr.select(on, t_sign * d[t_axis], tc)
+    inv = dr.select(ma > 0.0, dr.rcp(dr.select(ma > 0.0, ma, 1.0)), 0.0)
+    return face, dr.fma(sc * inv, 0.5, 0.5), dr.fma(tc * inv, 0.5, 0.5)
+
+
+def cube_face_axes(face: int):
+    """(major, s_axis, t_axis) of one face as mi.ScalarVector3f: the
+    direction through the face centre and the directions in which s and t
+    grow.  A camera rendering that face looks along ``major`` with image x
+    along ``s_axis`` and image rows (downwards) along ``t_axis``, 90 degree
+    field of view."""
+    axis, sign, sa, ss, ta, ts = GL_TABLE[face].tolist()
+    unit = lambda k, s: mi.ScalarVector3f(*[float(s) if j == k else 0.0 for j in range(3)])  # noqa
+    return unit(axis, sign), unit(sa, ss), unit(ta, ts)
+
+
+def cube_direction(face, s, t):
+    """Unit direction through (s, t) of ``face`` (mi.UInt32 or int; Dr.Jit):
+    the inverse of :func:`cube_face`."""
+    face = mi.UInt32(face)
+    sc, tc = dr.fma(mi.Float(s), 2.0, -1.0), dr.fma(mi.Float(t), 2.0, -1.0)
+    d = mi.Vector3f(0.0)
+    for k in range(6):
+        major, s_axis, t_axis = cube_face_axes(k)
+        dk = mi.Vector3f(major) + sc * mi.Vector3f(s_axis) + tc * mi.Vector3f(t_axis)
+        d = dr.select(face == k, dk, d)
+    return dr.normalize(d)
+
 
 def direction_to_face(d):
     """(face index, s, t) of directions d (..., 3), GL convention."""
