@@ -68,9 +68,9 @@ def span_fails(hiz: HiZ, gy, lo, hi, pa, pb, pe):
     """Bool per row span: every sample ``lo..hi`` (Int32 columns, inclusive) of
     grid row ``gy`` holds a fragment of the triangle with depth plane
     ``1/z = pa X + pb Y + pe`` that fails ``less`` against the stored depth."""
-    t = dr.fma(pb, mi.Float(gy) + 0.5, pe)
-    iz_lo = dr.fma(pa, mi.Float(lo) + 0.5, t)
-    iz_hi = dr.fma(pa, mi.Float(hi) + 0.5, t)
+    t = _rasterize.row_inv_z(pb, pe, gy)
+    iz_lo = _rasterize.plane_inv_z(pa, lo, t)
+    iz_hi = _rasterize.plane_inv_z(pa, hi, t)
     iz_min, iz_max = dr.minimum(iz_lo, iz_hi), dr.maximum(iz_lo, iz_hi)
     nearest = dr.rcp(iz_max) * MARGIN
     b_lo, b_hi = lo // BLOCK, hi // BLOCK

@@ -245,13 +245,12 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
     if planes is None:
         planes = depth_planes(c0, c1, c2, camera, target, c)
     pa, pb, pe = planes
-    facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
     dr.eval(c0, c1, c2, pa, pb, pe)
     # Clip with internal ids 0..T-1 (they index planes, flip, offsets); report `tri`.
     k0, k1, k2, ktri = _clip.clip(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target.grid_w,
                                   target.grid_h, c)
-    return _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, (pa, pb, pe), facing_sign, c,
-                              tri, depth_offset, hiz=hiz if depth_offset is None else None,
+    return _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, (pa, pb, pe), c,
+                              tri, depth_offset, hiz=hiz,
                               drop_facing=drop_facing, materialize=chunk <= 1, chunk=chunk)
 
 
@@ -270,15 +269,14 @@ def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, d
     many fragments per lane."""
     c = c or camera.opaque()
     T = dr.width(c0[0])
-    facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
     dr.eval(c0, c1, c2, *planes)
     return _rasterize_clipped(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target, None, None, tuple(planes),
-                              facing_sign, c, tri, depth_offset, lazy_tri=True,
-                              hiz=hiz if depth_offset is None else None, materialize=materialize,
+                              c, tri, depth_offset, lazy_tri=True,
+                              hiz=hiz, materialize=materialize,
                               drop_facing=drop_facing, chunk=chunk)
 
 
-def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, facing_sign, c,
+def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, c,
                        user_tri=None, depth_offset=None, lazy_tri=False, hiz=None, materialize=True,
                        drop_facing=None, chunk=1):
     S = float(SUBPIXEL)
@@ -297,6 +295,7 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
     area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
     # (x/z, y/z) -> (X, Y) preserves orientation iff ax*ay > 0; a triangle whose
     # normal faces the eye has negative area in (x/z, y/z) (camera looks along +z).
+    facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
     front = (area * facing_sign) < 0
     ok = dr.isfinite(area) & (area != 0)
     if drop_facing is not None:
@@ -347,7 +346,7 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
         hi = dr.select(A < 0, dr.minimum(hi, dr.floor(bound)), hi)
         empty = (A == 0) & (C < bias)
         hi = dr.select(empty, lo - 1, hi)
-    if hiz is not None:
+    if hiz is not None and depth_offset is None:     # offset depths are not the planes' own
         tid_row = dr.gather(mi.UInt32, ktri, t)
         pa, pb, pe = (dr.gather(mi.Float, x, tid_row) for x in planes)
         # clamped into Int32 range; an empty span stays empty
@@ -368,14 +367,10 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, fac
     gx = mi.UInt32(dr.gather(mi.Int32, row_col0, r) + mi.Int32(rank2))
     gyf = mi.UInt32(dr.gather(mi.Int32, gy, r))
     tid = dr.gather(mi.UInt32, ktri, tri_local)
-    pa, pb, pe = planes
-    inv_z = dr.fma(dr.gather(mi.Float, pa, tid), mi.Float(gx) + 0.5,
-                   dr.fma(dr.gather(mi.Float, pb, tid), mi.Float(gyf) + 0.5, dr.gather(mi.Float, pe, tid)))
-    depth = dr.rcp(inv_z)
+    pa, pb, pe = (dr.gather(mi.Float, x, tid) for x in planes)
+    depth = dr.rcp(plane_inv_z(pa, gx, row_inv_z(pb, pe, gyf)))
     if depth_offset is not None:
-        bits = dr.reinterpret_array(mi.UInt32, depth)
-        off = dr.minimum(dr.gather(mi.UInt32, depth_offset, tid), bits)
-        depth = dr.select(depth > 0, dr.reinterpret_array(mi.Float, bits - off), depth)
+        depth = _offset_depth(depth, dr.gather(mi.UInt32, depth_offset, tid))
     if user_tri is not None:
         tid = dr.gather(mi.UInt32, user_tri, tid)
     frags = Fragments(sample=target.sample_index(gx, gyf), tri=tid, depth=depth,
@@ -409,20 +404,38 @@ def _chunks(ncols, row_col0, gy, row_tri, ktri, front, planes, depth_offset, use
     gyf = mi.UInt32(dr.gather(mi.Int32, gy, r))
     tid = dr.gather(mi.UInt32, ktri, tri_local)
     pa, pb, pe = (dr.gather(mi.Float, x, tid) for x in planes)
-    row_term = dr.fma(pb, mi.Float(gyf) + 0.5, pe)
+    row_term = row_inv_z(pb, pe, gyf)
     off = None if depth_offset is None else dr.gather(mi.UInt32, depth_offset, tid)
     out_tid = tid if user_tri is None else dr.gather(mi.UInt32, user_tri, tid)
     fr = dr.gather(mi.Bool, front, tri_local)
     parts, active = [], []
     for k in range(K):
         gx = mi.UInt32(col0 + k)
-        depth = dr.rcp(dr.fma(pa, mi.Float(gx) + 0.5, row_term))
+        depth = dr.rcp(plane_inv_z(pa, gx, row_term))
         if off is not None:
-            bits = dr.reinterpret_array(mi.UInt32, depth)
-            depth = dr.select(depth > 0, dr.reinterpret_array(mi.Float, bits - dr.minimum(off, bits)), depth)
+            depth = _offset_depth(depth, off)
         parts.append(Fragments(sample=target.sample_index(gx, gyf), tri=out_tid, depth=depth, front=fr))
         active.append(left > k)
     return FragmentChunks(parts, active, n, ncols)
+
+
+def row_inv_z(pb, pe, gy):
+    """The part of a depth plane's ``1/z = pa X + pb Y + pe`` constant along
+    grid row ``gy`` (at sample centres).  Every pass that needs a fragment's
+    depth (the rasterizer, :mod:`raster.hiz`) computes it with these two
+    functions, so that all agree bit for bit."""
+    return dr.fma(pb, mi.Float(gy) + 0.5, pe)
+
+
+def plane_inv_z(pa, gx, row):
+    """``1/z`` at grid column ``gx`` of the row whose :func:`row_inv_z` is ``row``."""
+    return dr.fma(pa, mi.Float(gx) + 0.5, row)
+
+
+def _offset_depth(depth, off):
+    """``depth`` less ``off`` units in the last place (positive depths only)."""
+    bits = dr.reinterpret_array(mi.UInt32, depth)
+    return dr.select(depth > 0, dr.reinterpret_array(mi.Float, bits - dr.minimum(off, bits)), depth)
 
 
 def _empty() -> Fragments:
