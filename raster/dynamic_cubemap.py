@@ -41,7 +41,7 @@ from . import shading as _shading
 from .camera import Camera
 from .rasterize import Target
 from .reflection import cube_face_axes
-from .scene import SPHERE
+from .scene import SPHERE, part_mask
 
 DEFAULT_SIZE = 64
 
@@ -113,9 +113,7 @@ def render_cubemap(data, centre, size: int = DEFAULT_SIZE, *, exclude=(), shadin
     target = Target(size + 2, size + 2, 1)
     keep = None
     if exclude:
-        excl = np.zeros(len(data.parts), bool)
-        excl[list(exclude)] = True
-        keep = ~dr.gather(mi.Bool, mi.Bool(excl), data.face_part)
+        keep = ~dr.gather(mi.Bool, part_mask(data, exclude), data.face_part)
     P = data.positions
     v = [dr.gather(mi.Point3f, P, f) for f in data.faces] if data.parts else None
     flip = dr.gather(mi.Bool, data.part_flip, data.face_part) if data.parts else None

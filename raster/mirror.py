@@ -145,12 +145,6 @@ def _unmirror(gb, data, p0, n):
                    dp_du=vector(gb.dp_du), dp_dv=vector(gb.dp_dv))
 
 
-def _part_mask(data, parts):
-    m = np.zeros(len(data.parts), bool)
-    m[list(parts)] = True
-    return mi.Bool(m)
-
-
 def _frags_of(data, target, c, *, only=None, exclude=None):
     R = _render_module()
     frags, _ = R.geometry_pass(data, target, c=c)
@@ -159,9 +153,9 @@ def _frags_of(data, target, c, *, only=None, exclude=None):
     part = dr.gather(mi.UInt32, data.face_part, frags.tri)
     keep = dr.full(mi.Bool, True, len(frags))
     if only is not None:
-        keep &= dr.gather(mi.Bool, _part_mask(data, only), part)
+        keep &= dr.gather(mi.Bool, _scene.part_mask(data, only), part)
     if exclude is not None:
-        keep &= ~dr.gather(mi.Bool, _part_mask(data, exclude), part)
+        keep &= ~dr.gather(mi.Bool, _scene.part_mask(data, exclude), part)
     return frags.subset(keep)
 
 
@@ -229,7 +223,7 @@ def render(scene, mirror, *, method: str = "stencil", spp: int = 1, shading: str
     sp = _shadows.ShadowPass(data, target, zbuf, gb, shadows, shadow_map, c=c)
     color = _shading.shade(gb, data, shading, phong=phong, visibility=sp.combined(None),
                            sample_index=sp.sample_index)
-    on_mirror = gb.valid & dr.gather(mi.Bool, _part_mask(data, mparts), gb.part, gb.valid)
+    on_mirror = gb.valid & dr.gather(mi.Bool, _scene.part_mask(data, mparts), gb.part, gb.valid)
 
     # the inverted model, clipped at the mirror plane
     mdata = mirrored(data, p0, n)

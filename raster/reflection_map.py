@@ -54,6 +54,7 @@ from mitsuba_plugins import ReliefError
 
 from . import shading as _shading
 from .reflection import cube_face, reflect
+from .scene import part_mask
 
 MODES = ("none", "env", "dynamic")
 
@@ -264,9 +265,7 @@ def radiance(gb, data, lookups: dict, mode: str = "lambert", normals=None) -> mi
     out = dr.zeros(mi.Spectrum, n_lanes)
     if not lookups:
         return out
-    mask = np.zeros(len(data.parts), bool)
-    mask[list(lookups)] = True
-    active = gb.valid & dr.gather(mi.Bool, mi.Bool(mask), gb.part, gb.valid)
+    active = gb.valid & dr.gather(mi.Bool, part_mask(data, lookups), gb.part, gb.valid)
     if not dr.any(active):
         return out
     si = _shading.surface_interaction(gb, data)

@@ -105,6 +105,13 @@ class Material:
         return hit[1]
 
 
+def part_mask(data, parts) -> mi.Bool:
+    """Bool per part of ``data``: True for the part indices in ``parts``."""
+    m = np.zeros(len(data.parts), bool)
+    m[list(parts)] = True
+    return mi.Bool(m)
+
+
 def _value_key(v):
     """A parameter value's identity: the Dr.Jit variable of an array, the
     entries of a scalar transform or number."""

@@ -57,6 +57,7 @@ from . import reflection
 from . import shadow_volume as _sv
 from .camera import Camera
 from .rasterize import Target
+from .scene import part_mask
 
 
 @dataclass
@@ -195,9 +196,7 @@ def _triangles(data, exclude_parts):
     v = [dr.gather(mi.Point3f, P, f) for f in data.faces]
     keep = None
     if exclude_parts:
-        excl = np.zeros(len(data.parts), bool)
-        excl[list(exclude_parts)] = True
-        keep = ~dr.gather(mi.Bool, mi.Bool(excl), data.face_part)
+        keep = ~dr.gather(mi.Bool, part_mask(data, exclude_parts), data.face_part)
     return v, keep
 
 

@@ -76,6 +76,7 @@ from . import hiz as _hiz
 from . import rasterize
 from . import stencil as _stencil
 from .rasterize import Target
+from .scene import part_mask
 
 METHODS = ("zpass", "zfail", "xor")
 # Side quads, front caps and back caps in the volume triangle list.
@@ -268,9 +269,7 @@ def cap_coefficients(data, lights, *, exclude_parts=()):
         sigma_closed -= mi.Int32(inside)
     sigma = dr.select(closed, sigma_closed, mi.Int32(sigma_open))
     if exclude_parts:
-        excl = np.zeros(len(data.parts), bool)
-        excl[list(exclude_parts)] = True
-        sigma = dr.select(dr.gather(mi.Bool, mi.Bool(excl), part), 0, sigma)
+        sigma = dr.select(dr.gather(mi.Bool, part_mask(data, exclude_parts), part), 0, sigma)
     # degenerate faces occlude nothing
     sigma = dr.select(dr.squared_norm(n) > 0, sigma, 0)
     return mi.Int32(sigma)
