@@ -111,6 +111,12 @@ class Camera:
         # R is orthonormal: world->camera is R^T (p - o).
         return mi.Point3f(*[R[0][j] * d[0] + R[1][j] * d[1] + R[2][j] * d[2] for j in range(3)])
 
+    def axis_cosine(self, d, c=None) -> mi.Float:
+        """Cosine between world directions ``d`` (unit) and the optical axis:
+        camera z over distance along a ray."""
+        R = (c or self.opaque())["R"]
+        return d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
+
     def dir_to_world(self, v, c=None) -> mi.Vector3f:
         c = c or self.opaque()
         R = c["R"]

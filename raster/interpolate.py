@@ -28,6 +28,7 @@ import drjit as dr
 import mitsuba as mi
 
 from .scene import DISK, SPHERE
+from .tangent import safe_normalize
 
 
 @dataclass
@@ -64,12 +65,6 @@ class GBuffer:
     tangent_sign: object = None
     duv_dx: object = None
     duv_dy: object = None
-
-
-def _safe_normalize(v, fallback):
-    n2 = dr.squared_norm(v)
-    ok = (n2 > 0) & dr.isfinite(n2)
-    return dr.select(ok, v * dr.rsqrt(dr.select(ok, n2, 1.0)), fallback)
 
 
 def _coordinate_system(n):
@@ -195,9 +190,9 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuf
         t = dr.select(ok, t, fallback_t)
     b0 = 1.0 - b1 - b2
 
-    ng = _safe_normalize(dr.cross(e1, e2), -d)
+    ng = safe_normalize(dr.cross(e1, e2), -d)
     ns = b0 * n0 + b1 * n1 + b2 * n2
-    ns = dr.select(smooth, _safe_normalize(ns, ng), ng)
+    ns = dr.select(smooth, safe_normalize(ns, ng), ng)
     UV = data.uvs
     # Masked gathers: parts without uv read nothing.
     if any_uv:
@@ -269,7 +264,7 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuf
         phi = dr.select(phi < 0, phi + 2 * math.pi, phi)
         r_xy = dr.sqrt(dr.fma(local.x, local.x, local.y * local.y))
         theta = dr.atan2(r_xy, local.z)
-        sph_n = _safe_normalize(_xform_normal(M, local), ns)
+        sph_n = safe_normalize(_xform_normal(M, local), ns)
         sp, cp = dr.sincos(phi)
         sph_du = _xform(Mw, mi.Vector3f(-local.y, local.x, 0.0) * (2 * math.pi), 0.0)
         sph_dv = _xform(Mw, mi.Vector3f(local.z * cp, local.z * sp, -dr.sin(theta)) * math.pi, 0.0)
@@ -279,7 +274,7 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuf
         uv = dr.select(is_disk, mi.Point2f(r_xy, phi * (0.5 / math.pi)), uv)
         ns = dr.select(is_sphere, sph_n, ns)
         ng = dr.select(is_sphere, sph_n, ng)
-        disk_n = _safe_normalize(_xform_normal(M, mi.Vector3f(0, 0, 1)), ng)
+        disk_n = safe_normalize(_xform_normal(M, mi.Vector3f(0, 0, 1)), ng)
         ns = dr.select(is_disk, disk_n, ns)
         ng = dr.select(is_disk, disk_n, ng)
         dp_du = dr.select(is_sphere, sph_du, dr.select(is_disk, disk_du, dp_du))

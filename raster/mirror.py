@@ -166,8 +166,7 @@ def _clip_behind(frags, data, target, c, p0, n):
         return frags
     R = _render_module()
     o, d = R.sample_rays(data, target, frags.sample, c)
-    Rm = c["R"]
-    cos_axis = d[0] * Rm[0][2] + d[1] * Rm[1][2] + d[2] * Rm[2][2]
+    cos_axis = data.camera.axis_cosine(d, c)
     p = o + d * (frags.depth / cos_axis)
     N = mi.Vector3f(*[dr.opaque(mi.Float, float(x)) for x in n])
     P0 = mi.Point3f(*[dr.opaque(mi.Float, float(x)) for x in p0])

@@ -139,8 +139,7 @@ def mesh_exit(data, target, gb, zbuf, frags, candidates, c):
     back = dr.full(mi.UInt64, EMPTY, n)
     dr.scatter_reduce(dr.ReduceOp.Min, back, key, frags.sample, cand)
     valid, tri, z = rasterize.resolve(back)
-    R = c["R"]
-    cos_axis = gb.d[0] * R[0][2] + gb.d[1] * R[1][2] + gb.d[2] * R[2][2]
+    cos_axis = data.camera.axis_cosine(gb.d, c)
     gb2 = interpolate.gbuffer(data, valid, tri, gb.o, gb.d, fallback_t=z / cos_axis)
     return valid, gb2.n
 

@@ -149,19 +149,27 @@ def gbuffer_pass(data, target: Target, zbuf, c=None, differentials: bool = False
     covered samples first (dr.compress) measured slower: the background lanes
     are cheap, the scatter back is not."""
     valid, tri, z = rasterize.resolve(zbuf)
-    o, d = sample_rays(data, target, c=c)
+    return gbuffer_at(data, target, valid, tri, z, c=c, differentials=differentials)
+
+
+def gbuffer_at(data, target: Target, valid, tri, z, samples=None, c=None,
+               differentials: bool = False) -> interpolate.GBuffer:
+    """Attributes of triangles ``tri`` (camera-space depth ``z``, where
+    ``valid``) seen through ``samples`` of ``target`` (default: every sample,
+    repeats allowed); ``differentials``: uv changes per pixel step."""
+    c = c or data.camera.opaque()
+    o, d = sample_rays(data, target, samples, c)
     # Fallback distance where the ray/triangle solve degenerates: camera z over
     # the cosine between the ray and the optical axis.
-    R = (c or data.camera.opaque())["R"]
-    cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
+    cos_axis = data.camera.axis_cosine(d, c)
     diffs = None
     if differentials:
         # One pixel to the right/down changes the camera-space direction (z = 1)
         # by (1/(W ax), 0, 0) / (0, 1/(H ay), 0); d is that direction over its
         # length 1/cos_axis.
-        cam, cc = data.camera, (c or data.camera.opaque())
-        dx = [R[i][0] * (1.0 / (cam.width * cc["ax"])) * cos_axis for i in range(3)]
-        dy = [R[i][1] * (1.0 / (cam.height * cc["ay"])) * cos_axis for i in range(3)]
+        cam, R = data.camera, c["R"]
+        dx = [R[i][0] * (1.0 / (cam.width * c["ax"])) * cos_axis for i in range(3)]
+        dy = [R[i][1] * (1.0 / (cam.height * c["ay"])) * cos_axis for i in range(3)]
         diffs = (mi.Vector3f(*dx), mi.Vector3f(*dy))
     return interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis, differentials=diffs)
 

@@ -56,7 +56,7 @@ import numpy as np
 
 from mitsuba_plugins import ReliefError
 
-from . import interpolate, rasterize
+from . import rasterize
 from . import shading as _shading
 from .rasterize import EMPTY, Target
 
@@ -188,20 +188,12 @@ def shade_surface(data, target, mats: Materials, valid, key, samples, *, mode="l
 
 def _gbuffer(data, target, valid, key, samples, c, differentials=False):
     """G-buffer of the fragments ``key`` at ``samples`` (any subset of the
-    target's samples, repeats allowed), like :func:`raster.render.gbuffer_pass`."""
+    target's samples, repeats allowed): :func:`raster.render.gbuffer_at`."""
+    import importlib
+    render = importlib.import_module("raster.render")      # imports this module
     tri = dr.select(valid, mi.UInt32(key & mi.UInt64(0xFFFFFFFF)), 0)
     z = dr.reinterpret_array(mi.Float, mi.UInt32(key >> 32))
-    X, Y = target.sample_position(samples)
-    o, d = data.camera.ray(X, Y, c, scale=target.n)
-    R = c["R"]
-    cos_axis = d[0] * R[0][2] + d[1] * R[1][2] + d[2] * R[2][2]
-    diffs = None
-    if differentials:
-        # one pixel right/down, as render.gbuffer_pass (mipmap level of detail)
-        cam = data.camera
-        diffs = (mi.Vector3f(*[R[i][0] * (1.0 / (cam.width * c["ax"])) * cos_axis for i in range(3)]),
-                 mi.Vector3f(*[R[i][1] * (1.0 / (cam.height * c["ay"])) * cos_axis for i in range(3)]))
-    return interpolate.gbuffer(data, valid, tri, o, d, fallback_t=z / cos_axis, differentials=diffs)
+    return render.gbuffer_at(data, target, valid, tri, z, samples, c, differentials)
 
 
 def transparent_fragments(frags, data, mats: Materials, opaque_key):
