@@ -435,12 +435,7 @@ def _sequential(frags, state: State, depth, stencil):
         smp = dr.gather(mi.UInt32, frags.sample, sel)
         front = dr.gather(mi.Bool, frags.front, sel)
         fdepth = dr.gather(mi.Float, frags.depth, sel)
-        s = dr.gather(mi.UInt32, stencil, smp)
-        if state.stencil_test:
-            spass = dr.select(front, _stencil_test(state.front, s, maxv), _stencil_test(state.back, s, maxv))
-        else:
-            spass = dr.full(mi.Bool, True, cnt)
-        dpass = _depth_test(state, fdepth, _stored_depth(depth, smp))
+        s, spass, dpass = _tests(rasterize.Fragments(smp, None, fdepth, front), state, stencil, depth)
         if state.stencil_test:
             new = dr.select(front, _apply_ops(state.front, s, spass, dpass, maxv),
                             _apply_ops(state.back, s, spass, dpass, maxv))
