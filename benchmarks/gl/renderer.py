@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import ctypes
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -44,15 +44,13 @@ class Frame:
     camera.depth_to_distance); ``stencil`` uint8 (counts mod 256); ``lit``
     float32 fraction of shadow-map taps that see the light (-1 = background);
     ``distance`` float32 distance from the eye (inf = background);
-    ``passes`` the number of peeling passes that found a fragment; ``layers``
-    per peeled layer (emission, transmittance, depth) when asked for."""
+    ``passes`` the number of peeling passes that found a fragment."""
     color: np.ndarray | None = None
     depth: np.ndarray | None = None
     stencil: np.ndarray | None = None
     lit: np.ndarray | None = None
     distance: np.ndarray | None = None
     passes: int | None = None
-    layers: list = field(default_factory=list)
 
 
 def _mat(m) -> bytes:
@@ -537,7 +535,7 @@ class Renderer:
         return self._peel
 
     def depth_peel(self, opaque, transparent, vp, eye, lights=(), *, layers=8, ambient=0.0,
-                   two_sided=True, cull_back_faces=False, read=True, read_layers=False) -> Frame | None:
+                   two_sided=True, cull_back_faces=False, read=True) -> Frame | None:
         """Depth peeling (Everitt 2001) of the ``transparent`` meshes over the
         ``opaque`` ones. The opaque pass renders colour and depth; then each
         pass peels the nearest transparent fragment strictly behind the
@@ -546,8 +544,7 @@ class Renderer:
         filtered: see Mesh). Stops after ``layers`` passes or at the first
         pass that finds no fragment (occlusion query). Both faces of a
         transparent mesh are layers unless ``cull_back_faces``; coplanar
-        fragments at bit-equal depth peel as one. Returns Frame(color, depth of the opaque pass, passes,
-        layers=[(e, t, z)] with ``read_layers``)."""
+        fragments at bit-equal depth peel as one. Returns Frame(color, depth of the opaque pass, passes)."""
         gl = self.gl
         opaque, transparent = self._meshes(opaque), self._meshes(transparent)
         self._use()
@@ -591,17 +588,6 @@ class Renderer:
             if not q.samples:
                 break
             passes += 1
-            if read_layers:
-                e = t = z = None
-                bufs = []
-                gl.BindFramebuffer(G.READ_FRAMEBUFFER, cur.fbo)
-                for i, comps in ((0, 4), (1, 4), (2, 1)):
-                    a = np.empty((cur.h, cur.w, comps) if comps > 1 else (cur.h, cur.w), np.float32)
-                    gl.ReadBuffer(G.COLOR_ATTACHMENT0 + i)
-                    gl.ReadPixels(0, 0, cur.w, cur.h, G.RGBA if comps == 4 else G.RED, G.FLOAT, a.ctypes.data)
-                    bufs.append(a[::-1].copy())
-                e, t, z = bufs
-                out.layers.append((e[..., :3], t[..., :3], z))
             src, dst = comp[k % 2], comp[(k + 1) % 2]
             dst.bind(gl)
             gl.Disable(G.DEPTH_TEST); gl.Disable(G.CULL_FACE)
