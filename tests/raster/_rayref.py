@@ -28,15 +28,20 @@ def scene(shapes: dict, sensor_dict=None, integrator="direct", **more):
     return mi.load_dict(d, optimize=False)
 
 
-def ray_cast(sc, sensor_index=0):
-    """Per pixel centre: dict of hit (H, W) bool, shape index (-1 background),
-    depth (distance from the eye), normal (shading), uv, as numpy."""
+def primary_rays(sc, sensor_index=0):
+    """(sensor, ray, first hit, H, W) of the rays through every pixel centre."""
     s = sc.sensors()[sensor_index]
     W, H = s.film().crop_size()
     y, x = np.mgrid[0:H, 0:W]
     pos = mi.Point2f(((x + 0.5) / W).ravel().astype(np.float32), ((y + 0.5) / H).ravel().astype(np.float32))
     ray, _ = s.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
-    si = sc.ray_intersect(ray)
+    return s, ray, sc.ray_intersect(ray), H, W
+
+
+def ray_cast(sc, sensor_index=0):
+    """Per pixel centre: dict of hit (H, W) bool, shape index (-1 background),
+    depth (distance from the eye), normal (shading), uv, as numpy."""
+    s, ray, si, H, W = primary_rays(sc, sensor_index)
     eye = np.array(mi.traverse(s)["to_world"].matrix).reshape(4, 4)[:3, 3]
     near_t = np.array(dr.norm(ray.o - mi.Point3f(*[float(v) for v in eye])))
     hit = np.array(si.is_valid()).reshape(H, W)
@@ -47,8 +52,7 @@ def ray_cast(sc, sensor_index=0):
         else np.array(v).reshape(H, W, c)
     return {"hit": hit, "shape_index": index.reshape(H, W),
             "depth": np.where(hit, np.array(si.t).reshape(H, W) + near_t.reshape(H, W), np.inf),
-            "normal": vec(si.sh_frame.n, 3), "uv": vec(si.uv, 2),
-            "o": np.array(ray.o), "d": vec(ray.d, 3)}
+            "normal": vec(si.sh_frame.n, 3), "uv": vec(si.uv, 2), "d": vec(ray.d, 3)}
 
 
 def interior(index: np.ndarray, normal: np.ndarray | None = None) -> np.ndarray:

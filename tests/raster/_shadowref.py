@@ -5,7 +5,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from _rayref import T, diffuse, interior, ray_cast, scene, sensor
+from _rayref import T, diffuse, interior, primary_rays, ray_cast, scene, sensor
 
 
 def _f(v):
@@ -17,12 +17,7 @@ def occlusion(sc, lights, sensor_index=0):
     ('spot', position, target, cutoff degrees)]: list of dicts with (H, W) bool
     arrays ``occluded`` and ``facing`` (the visible side of the surface faces
     the light, inside a spot's cone)."""
-    s = sc.sensors()[sensor_index]
-    W, H = s.film().crop_size()
-    y, x = np.mgrid[0:H, 0:W]
-    pos = mi.Point2f(((x + 0.5) / W).ravel().astype(np.float32), ((y + 0.5) / H).ravel().astype(np.float32))
-    ray, _ = s.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
-    si = sc.ray_intersect(ray)
+    _, ray, si, H, W = primary_rays(sc, sensor_index)
     hit = si.is_valid()
     side = dr.sign(dr.dot(si.n, -ray.d))
     out = []
