@@ -256,11 +256,11 @@ def specular(si, bsdf, active):
     return dr.select(ok, weight, 0.0), si.to_world(bs.wo), ok
 
 
-def radiance(gb, data, lookups: dict, mode: str = "lambert", normals=None) -> mi.Spectrum:
+def radiance(gb, data, lookups: dict, mode: str = "lambert") -> mi.Spectrum:
     """F Ks L_map(R) per G-buffer sample of the mirror parts in ``lookups``
-    ({part index: lookup(R, active)}); zero elsewhere.  ``normals``: shading
-    normals to reflect about (default: the G-buffer's, normal-mapped as
-    :func:`raster.shading.mapped_normals` does outside mode 'bsdf')."""
+    ({part index: lookup(R, active)}); zero elsewhere.  R reflects about the
+    G-buffer's shading normals, normal-mapped as
+    :func:`raster.shading.mapped_normals` does outside mode 'bsdf'."""
     n_lanes = dr.width(gb.valid)
     out = dr.zeros(mi.Spectrum, n_lanes)
     if not lookups:
@@ -274,8 +274,7 @@ def radiance(gb, data, lookups: dict, mode: str = "lambert", normals=None) -> mi
     if mode == "bsdf":
         r = r_bsdf
     else:
-        n = normals if normals is not None else _shading.mapped_normals(gb, data, si.sh_frame.n)
-        r = reflect(-gb.d, n)         # the lecture's R = 2 (N.V) N - V
+        r = reflect(-gb.d, _shading.mapped_normals(gb, data, si.sh_frame.n))         # the lecture's R = 2 (N.V) N - V
     # Lookups grouped by map: one masked lookup per distinct map.
     groups = {}
     for k, fn in lookups.items():
