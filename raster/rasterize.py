@@ -146,6 +146,13 @@ class Fragments:
         return Fragments(g(self.sample), g(self.tri), g(self.depth), g(self.front))
 
 
+# Fragments per lane of a FragmentChunks stream: 4 measured best (1024^2 shadow
+# map, 2k triangles: 5.8 -> 4.3 ms on 1 thread; 512^2 depth pass: 3.3 -> 2.7 ms
+# on 1 thread, 2.2 -> 2.0 ms on 2; chunks of 8 and 16 waste lanes at the end of
+# each row span).
+CHUNK = 4
+
+
 @dataclass
 class FragmentChunks:
     """A fragment stream for a single scattering consumer, one lane per chunk

@@ -104,12 +104,6 @@ def part_offsets(data, priority) -> mi.UInt32 | None:
     return mi.UInt32([lv * PRIORITY_UNITS for lv in levels])
 
 
-# Fragments per lane of a depth pass that keeps no fragment stream
-# (raster.rasterize.FragmentChunks; 2k triangles at 512^2: 3.3 -> 2.7 ms on 1
-# thread, 2.2 -> 2.0 ms on 2; 8 was slower).
-DEPTH_CHUNK = 4
-
-
 def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, c=None, hidden=False,
                   keep_fragments: bool = True):
     """Rasterize every triangle of ``data``; returns (fragments, depth-tested zbuf).
@@ -129,7 +123,7 @@ def geometry_pass(data, target: Target, *, cull=None, zbuf=None, priority=None, 
     drop = _backface.drop_facing(data, data.camera) if hidden else None
     frags = rasterize.fragments(v0, v1, v2, data.camera, target, flip=flip, cull=cull,
                                 depth_offset=offsets, c=c, drop_facing=drop,
-                                chunk=1 if keep_fragments else DEPTH_CHUNK)
+                                chunk=1 if keep_fragments else rasterize.CHUNK)
     zbuf = rasterize.clear_depth(target) if zbuf is None else zbuf
     return (frags if keep_fragments else None), rasterize.depth_test(frags, zbuf)
 

@@ -225,7 +225,7 @@ def _render_view(data, v, keep, camera, res, back_faces, ortho=None):
     # the stream stays symbolic, in chunks of consecutive samples: its one
     # consumer is the scatter below
     frags = _sv.rasterize_homogeneous([[q[0], q[1], q[2], one] for q in pc], planes, camera, target, c,
-                                      materialize=False, drop_facing=drop, chunk=CHUNK)
+                                      materialize=False, drop_facing=drop, chunk=rasterize.CHUNK)
     parts = rasterize.stream_parts(frags)
     # depth only: an atomic min of the float bits (positive floats order like
     # their bits), no triangle ids as the visibility buffer needs
@@ -239,11 +239,6 @@ def _render_view(data, v, keep, camera, res, back_faces, ortho=None):
         dr.scatter_reduce(dr.ReduceOp.Min, zb, dr.reinterpret_array(mi.UInt32, f.depth), f.sample, ok,
                           mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Min))
     return zb
-
-
-# Fragments per lane of the map pass (raster.rasterize.FragmentChunks): 4 measured
-# best (1024^2 map, 2k triangles: 5.8 -> 4.3 ms on 1 thread; 8 and 16 waste lanes).
-CHUNK = 4
 
 
 def build(data, light: Light, settings: Settings | None = None, *, exclude_parts=(), points=None,

@@ -658,10 +658,6 @@ class Mask:
         return self.count() if callable(self.count) else self.count
 
 
-# Fragments per lane of the counting passes (raster.rasterize.FragmentChunks).
-MASK_CHUNK = 4
-
-
 def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_parts=(),
          bits: int = 8, face_offsets=None, shortcut: bool = True) -> Mask:
     """Step 2 of the lecture's three-pass frame: the stencil mask of each light
@@ -707,7 +703,7 @@ def mask(data, target, zbuf, lights, method: str = "zfail", *, c=None, exclude_p
         # symbolic stream in chunks (raster.rasterize.FragmentChunks)
         hiz = hz or _hiz.build(zbuf, target, background=False)
         frags = rasterize_homogeneous(h, planes, cam, target, c, offsets, extra_planes=behind, hiz=hiz,
-                                      materialize=False, chunk=MASK_CHUNK)
+                                      materialize=False, chunk=rasterize.CHUNK)
         count = frags.fragment_count if isinstance(frags, rasterize.FragmentChunks) else len(frags)
         wrap = mi.UInt32((1 << bits) - 1 if bits < 32 else 0xFFFFFFFF)
         if complement:
