@@ -27,8 +27,10 @@ motion of the shading under the samples a second time.
 Topology: vertices welded per part within 1e-6 of its size (tessellations
 repeat seam and pole vertices and Mitsuba's cube splits its corners per
 face), each edge paired with the face on its other side
-(:func:`smooth_neighbours`).  Facing is the sign of the projected area in
-the view at hand.
+(:func:`smooth_neighbours`).  Facing is the sign of the determinant of a
+face's view-space corners (the projected area's sign where they are in
+front), and edges are clipped to the near plane, so faces that reach behind
+the eye keep their silhouettes.
 
 ``mode`` of :func:`apply` (``raster.render(..., antialias=...)``):
 
@@ -150,21 +152,36 @@ def smooth_neighbours(data, creases: bool = True) -> mi.Int32:
 
 # -- the blend ---------------------------------------------------------------------------
 
-def _screen_corners(data, tri, project, active):
-    """Projected corners (X, Y in samples, differentiable) of triangles ``tri``
-    and whether all three are in front of the view."""
-    XY, ok = [], mi.Bool(active)
-    for f in data.faces:
-        v = dr.gather(mi.UInt32, f, tri, active)
-        X, Y, front = project(dr.gather(mi.Point3f, data.positions, v, active))
-        XY.append((X, Y))
-        ok &= front
-    return XY, ok
+def _corners(data, tri, view, active):
+    """View-space corners of triangles ``tri`` (differentiable)."""
+    return [view.to_view(dr.gather(mi.Point3f, data.positions, dr.gather(mi.UInt32, f, tri, active), active))
+            for f in data.faces]
 
 
-def _facing(XY):
-    (x0, y0), (x1, y1), (x2, y2) = XY
-    return dr.detach((x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)) > 0
+def _facing(q):
+    """Which way a triangle is turned in the view: the sign of the determinant
+    of its view-space corners (the eye at the origin; the orthographic warp
+    keeps it the sign of the projected area), right where corners lie behind
+    the eye, unlike the projected area."""
+    q0, q1, q2 = [mi.Vector3f(dr.detach(c)) for c in q]
+    return dr.dot(q0, dr.cross(q1, q2)) > 0
+
+
+def _screen_edge(view, qa, qb):
+    """Projected ends (X, Y) of the part of edge qa -> qb in front of the
+    view's near plane (differentiable), and whether there is such a part."""
+    za, zb = dr.detach(qa[2]), dr.detach(qb[2])
+    fa, fb = za > view.near, zb > view.near
+    # where the edge meets the near plane (between the two: one end behind)
+    s = (view.near - qa[2]) * dr.rcp(dr.select(fa == fb, 1.0, qb[2] - qa[2]))
+    clipped = view.screen(qa + s * (qb - qa))
+    sa, sb = view.screen(qa), view.screen(qb)
+    end = lambda front, e: (dr.select(front, e[0], clipped[0]), dr.select(front, e[1], clipped[1]))
+    return end(fa, sa), end(fb, sb), fa | fb
+
+
+def _screen_edges(view, q):
+    return [_screen_edge(view, q[k], q[(k + 1) % 3]) for k in range(3)]
 
 
 # Faces walked across smooth edges from the occluder's sample towards the
@@ -183,35 +200,39 @@ class _Segment:
         self.c_a = mi.Float(gx if horizontal else gy) + 0.5      # centre of A along the segment
         self.a_occ = a_occ
 
-    def crossing(self, e0, e1):
+    def crossing(self, e0, e1, valid=True):
         """(t from the occluder's sample, differentiable; whether the edge
-        e0 -> e1 crosses the segment's line; whether it runs more across the
-        segment than along it, so that this pass counts it)."""
+        e0 -> e1 (if ``valid``) crosses the segment's line; whether it runs
+        more across the segment than along it, so that this pass counts it)."""
         h = self.horizontal
         p0, p1 = (e0[0], e1[0]) if h else (e0[1], e1[1])
         q0, q1 = (e0[1], e1[1]) if h else (e0[0], e1[0])
         dq = q1 - q0
         dq_d, dp_d = dr.detach(dq), dr.detach(p1 - p0)
-        crosses = (dr.detach(q0) - self.c_across) * (dr.detach(q1) - self.c_across) < 0
+        crosses = valid & ((dr.detach(q0) - self.c_across) * (dr.detach(q1) - self.c_across) < 0)
         steep = dr.abs(dq_d) >= dr.abs(dp_d) if h else dr.abs(dq_d) > dr.abs(dp_d)
         x = p0 + (self.c_across - q0) * (p1 - p0) * dr.rcp(dr.select(crosses, dq, 1.0))
         t = dr.select(self.a_occ, x - self.c_a, (self.c_a + 1.0) - x)
         return t, crosses, steep
 
 
-def _edge_crossing(data, occ, seg, project, nb_table):
+def _edge_crossing(data, occ, seg, view, nb_table):
     """(t, found): where the segment leaves the occluder ``occ`` through an
     edge the image jumps across (boundary, crease, or the silhouette between
     a face turned towards the view and one turned away), walking across
     smooth edges into the neighbouring faces up to WALK times.  The walk
     runs off the AD graph; only ``t`` of the edge found is differentiated
     (a small graph: the backward pass of the walk's selects and gathers
-    compiled for tens of seconds)."""
+    compiled for tens of seconds).  Edges are clipped to the view's near
+    plane: a face that reaches behind the eye keeps the silhouettes of its
+    part in front (without the clipping a face with a corner behind the eye
+    had none: measured 41 % of a box's gradient missing)."""
     n = dr.width(occ)
     with dr.suspend_grad():
         cur = mi.UInt32(occ)
-        XY, alive = _screen_corners(data, cur, project, occ != rasterize.NO_TRIANGLE)
-        face = _facing(XY)
+        alive = occ != rasterize.NO_TRIANGLE
+        q = _corners(data, cur, view, alive)
+        E, face = _screen_edges(view, q), _facing(q)
         t_prev = dr.full(mi.Float, -1.0, n)
         found = dr.zeros(mi.Bool, n)
         hit_tri, hit_k = dr.zeros(mi.UInt32, n), dr.zeros(mi.UInt32, n)
@@ -220,7 +241,7 @@ def _edge_crossing(data, occ, seg, project, nb_table):
             t_exit, k_exit = dr.full(mi.Float, -1.0, n), dr.zeros(mi.UInt32, n)
             steep_exit = dr.zeros(mi.Bool, n)
             for k in range(3):
-                tk, crosses, steep = seg.crossing(XY[k], XY[(k + 1) % 3])
+                tk, crosses, steep = seg.crossing(*E[k])
                 better = alive & crosses & (tk > t_prev) & (tk > t_exit)
                 t_exit = dr.select(better, tk, t_exit)
                 k_exit = dr.select(better, k, k_exit)
@@ -229,32 +250,33 @@ def _edge_crossing(data, occ, seg, project, nb_table):
             nb = dr.gather(mi.Int32, nb_table, cur * 3 + k_exit, alive)
             has_nb = alive & (nb >= 0)
             nxt = mi.UInt32(dr.select(has_nb, nb, 0))
-            XYn, okn = _screen_corners(data, nxt, project, has_nb)
-            jump = alive & (~has_nb | ~okn | (_facing(XYn) != face))
+            qn = _corners(data, nxt, view, has_nb)
+            jump = alive & (~has_nb | (_facing(qn) != face))
             hit_tri = dr.select(jump, cur, hit_tri)
             hit_k = dr.select(jump, k_exit, hit_k)
             found |= jump
             alive &= ~jump
-            cur, XY, t_prev = nxt, XYn, t_exit
-            dr.eval(cur, alive, t_prev, found, hit_tri, hit_k, *[c for xy in XY for c in xy])
+            cur, t_prev = nxt, t_exit
+            E = _screen_edges(view, qn)
+            dr.eval(cur, alive, t_prev, found, hit_tri, hit_k,
+                    *[c for e in E for end in e[:2] for c in end], *[e[2] for e in E])
     # the crossing of the edge found, on the AD graph
-    ends = []
-    for j in range(2):
-        f = [dr.gather(mi.UInt32, fc, hit_tri, found) for fc in data.faces]
-        kk = (hit_k + j) % 3
-        v = dr.select(kk == 0, f[0], dr.select(kk == 1, f[1], f[2]))
-        X, Y, _ = project(dr.gather(mi.Point3f, data.positions, v, found))
-        ends.append((X, Y))
-    t, _, _ = seg.crossing(ends[0], ends[1])
+    q = _corners(data, hit_tri, view, found)
+    qk = lambda j: [dr.select(hit_k == 0, q[j][i], dr.select(hit_k == 1, q[(j + 1) % 3][i], q[(j + 2) % 3][i]))
+                    for i in range(3)]
+    e0, e1, _ = _screen_edge(view, mi.Point3f(*qk(0)), mi.Point3f(*qk(1)))
+    t, _, _ = seg.crossing(e0, e1)
     return dr.select(found, t, 0.0), found
 
 
-def blend(values, data, target, tri, depth, project, neighbours=None):
+def blend(values, data, target, tri, depth, view, neighbours=None):
     """Edge-blending deltas of per-sample ``values`` (mi.Color3f, or a tuple
     of mi.Float channels) of a view: ``tri`` UInt32 triangle per sample
     (``rasterize.NO_TRIANGLE`` where empty), ``depth`` Float (inf where
-    empty), ``project(p) -> (X, Y, in_front)`` the view's projection of world
-    points onto its sample grid (differentiable).  Returns the values to add
+    empty), ``view`` the view: ``view.to_view(p)`` world points to view space
+    (differentiable; z along the axis, the eye at the origin),
+    ``view.screen(q)`` view space to (X, Y) on the sample grid,
+    ``view.near`` its near plane's z.  Returns the values to add
     (same type as ``values``)."""
     single = not isinstance(values, tuple)
     chans = [values[i] for i in range(len(values))] if single else list(values)
@@ -286,7 +308,7 @@ def blend(values, data, target, tri, depth, project, neighbours=None):
         s_occ, s_oth = dr.select(a_occ, sa, sb), dr.select(a_occ, sb, sa)
         # the pair's segment: along x (horizontal) at the row's centre, or along y
         seg = _Segment(horizontal, gx, gy, a_occ)
-        t, found = _edge_crossing(data, occ, seg, project, nb_table)
+        t, found = _edge_crossing(data, occ, seg, view, nb_table)
         for ch, acc in zip(chans, out):
             c_occ, c_oth = dr.gather(mi.Float, ch, s_occ, found), dr.gather(mi.Float, ch, s_oth, found)
             # each sample covers a unit interval: the occluder covers t + 1/2 of the pair
@@ -297,16 +319,19 @@ def blend(values, data, target, tri, depth, project, neighbours=None):
     return type(values)(*out) if single else tuple(out)
 
 
-def camera_projection(data, target, c):
-    """``project`` for :func:`blend` of the frame's own camera (sample grid of
-    ``target``; in front = beyond the near plane)."""
-    cam = data.camera
+class CameraView:
+    """The frame's own camera as a ``view`` for :func:`blend` (the sample grid
+    of ``target``)."""
 
-    def project(p):
-        pc = cam.to_camera(p, c)
-        X, Y = cam.project(pc, c, scale=target.n)
-        return X, Y, dr.detach(pc[2]) > cam.near
-    return project
+    def __init__(self, data, target, c):
+        self.camera, self.c, self.n = data.camera, c, target.n
+        self.near = dr.opaque(mi.Float, data.camera.near)      # a literal would recompile per frame
+
+    def to_view(self, p):
+        return self.camera.to_camera(p, self.c)
+
+    def screen(self, q):
+        return self.camera.project(q, self.c, scale=self.n)
 
 
 def apply(data, target, zbuf, color, mode: str = "gradient", c=None):
@@ -319,7 +344,7 @@ def apply(data, target, zbuf, color, mode: str = "gradient", c=None):
         return color            # nothing to differentiate through the edges
     c = c or data.camera.opaque()
     _, tri, z = rasterize.resolve(zbuf)
-    delta = blend(color, data, target, tri, z, camera_projection(data, target, c))
+    delta = blend(color, data, target, tri, z, CameraView(data, target, c))
     blended = color + delta
     if mode == "image":
         return blended

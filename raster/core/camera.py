@@ -166,6 +166,8 @@ class Camera:
             "o": [dr.opaque(mi.Float, float(o[i])) for i in range(3)],
             "ax": dr.opaque(mi.Float, self.ax), "ay": dr.opaque(mi.Float, self.ay),
             "cx": dr.opaque(mi.Float, self.cx), "cy": dr.opaque(mi.Float, self.cy),
+            # the orthographic warp's 1/F follows the scene's bounds (a directional light's view)
+            "inv_F": dr.opaque(mi.Float, 1.0 / self.warp_far) if self.orthographic else None,
         }
 
     # -- vectorized maps ----------------------------------------------------
@@ -178,7 +180,7 @@ class Camera:
         q = [R[0][j] * d[0] + R[1][j] * d[1] + R[2][j] * d[2] for j in range(3)]
         if self.orthographic:
             # the orthographic warp (module docstring): (x, y, 1) / (1 - z/F)
-            s = dr.rcp(1.0 - q[2] * (1.0 / self.warp_far))
+            s = dr.rcp(1.0 - q[2] * c["inv_F"])
             return mi.Point3f(q[0] * s, q[1] * s, s)
         return mi.Point3f(*q)
 

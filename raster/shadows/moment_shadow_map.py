@@ -30,6 +30,7 @@ become differentiable with respect to the light's ``position`` /
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -147,7 +148,7 @@ class _View:
         self.c = camera.opaque()
         self.frame = frame_ad           # three mi.Vector3f columns (world axes of the view)
         self.origin = origin_ad
-        self.F = camera.warp_far if camera.orthographic else None
+        self.F = dr.opaque(mi.Float, camera.warp_far) if camera.orthographic else None
 
     def to_view(self, p):
         """Camera-space point (warped for an orthographic view)."""
@@ -155,17 +156,21 @@ class _View:
         q = [dr.dot(d, self.frame[j]) for j in range(3)]
         if self.F is None:
             return mi.Point3f(*q)
-        s = dr.rcp(1.0 - q[2] * (1.0 / self.F))
+        s = dr.rcp(1.0 - q[2] * dr.rcp(self.F))
         return mi.Point3f(q[0] * s, q[1] * s, s)
 
     def depth(self, z):
         """Distance along the view's axis of a camera-space z (unwarped)."""
         return z if self.F is None else self.F * (1.0 - dr.rcp(z))
 
-    def project(self, p):
-        q = self.to_view(p)
-        X, Y = self.camera.project(q, self.c)
-        return X, Y, dr.detach(q[2]) > self.camera.near
+    @property
+    def near(self):
+        # opaque: the near plane follows the scene's bounds, and as a literal
+        # it recompiled the edge blending's kernels every fit step
+        return dr.opaque(mi.Float, self.camera.near)
+
+    def screen(self, q):
+        return self.camera.project(q, self.c)
 
 
 def _views(data, light: PosedLight, settings: Settings, points, active):
@@ -213,6 +218,9 @@ def _orthographic_camera(data, res, border, axis):
                   clip_near=near, clip_far=far)
 
 
+GRAZING_COS = 0.1       # |cos| between a face and a texel's ray below which its depth has no gradient
+
+
 def _texel_depths(data, view: _View, target: Target, tri, valid, z_empty):
     """Depth (view z) of triangle ``tri``'s plane along each texel's ray, on
     the AD graph; ``z_empty`` where nothing is drawn."""
@@ -229,6 +237,13 @@ def _texel_depths(data, view: _View, target: Target, tri, valid, z_empty):
     den = dr.dot(n, D)
     z = dr.dot(n, q[0]) * dr.rcp(dr.select(den != 0, den, 1.0))
     ok = valid & (den != 0) & dr.isfinite(z) & (z > 0)
+    # a face seen nearly edge-on from the light: its depth along a texel's
+    # ray moves as 1 / cos of the grazing angle, and one texel on such a
+    # sliver made a shadow edge's gradient 10 x too large (measured: a cube
+    # face at cos 0.002 to a sun); such texels keep their depth, without
+    # its gradient (the silhouettes' edge blending still moves them)
+    grazing = dr.abs(dr.detach(den)) < GRAZING_COS * dr.detach(dr.norm(n) * dr.norm(D))
+    z = dr.select(grazing, dr.detach(z), z)
     return dr.select(ok, view.depth(z), z_empty)
 
 
@@ -261,7 +276,11 @@ def moments(data, view: _View, settings: Settings, exclude_parts=()):
         v = [dr.select(keep, p, dr.nan) for p in v]       # dropped by the clipper
     v = [dr.detach(p) for p in v]
     drop = _backface.drop_facing(data, None if view.camera.orthographic else view.camera)
-    frags = rasterize.fragments(v[0], v[1], v[2], view.camera, target, c=view.c, drop_facing=drop,
+    # near and far follow the scene's bounds: as literals they recompiled the
+    # clipper's kernels at every step of a fit that moves geometry (as in shadow_map)
+    cam = dataclasses.replace(view.camera, near=dr.opaque(mi.Float, float(view.camera.near)),
+                              far=dr.opaque(mi.Float, float(view.camera.far)))
+    frags = rasterize.fragments(v[0], v[1], v[2], cam, target, c=view.c, drop_facing=drop,
                                 chunk=rasterize.CHUNK)
     zbuf = rasterize.depth_test(frags, rasterize.clear_depth(target))
     valid, tri, zr = rasterize.resolve(zbuf)
@@ -274,7 +293,7 @@ def moments(data, view: _View, settings: Settings, exclude_parts=()):
     if settings.edge_blend:
         # moments move continuously with the silhouettes seen from the light
         nb = _aa.smooth_neighbours(data, creases=False)
-        d1, d2 = _aa.blend((m1, m2), data, target, tri, zr, view.project, neighbours=nb)
+        d1, d2 = _aa.blend((m1, m2), data, target, tri, zr, view, neighbours=nb)
         m1, m2 = m1 + d1, m2 + d2
     return _box([m1, m2], res, int(settings.filter))
 
@@ -305,7 +324,7 @@ def _lookup(view, mom, settings, p, active):
     res = int(settings.resolution)
     q = view.to_view(p)
     X, Y = view.camera.project(q, view.c)
-    inside = active & (dr.detach(q[2]) > view.camera.near) & (dr.detach(X) >= 0) & (dr.detach(X) < res) & \
+    inside = active & (dr.detach(q[2]) > view.near) & (dr.detach(X) >= 0) & (dr.detach(X) < res) & \
         (dr.detach(Y) >= 0) & (dr.detach(Y) < res)
     m1, m2 = _bilinear(mom, res, X, Y, inside)
     z = view.depth(q[2])
