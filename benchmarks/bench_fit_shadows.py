@@ -100,14 +100,16 @@ def fit_square_vertex(iterations=60, lr=0.01, res=RES, edge_blend=True):
     sc = square_scene(start, res)
     t0 = time.process_time()
     from raster.shadows.moment_shadow_map import Settings
-    r = inverse.fit_scene(sc, [target], {"caster.vertex_positions": "value"}, iterations=iterations, lr=lr, spp=4,
-                          raster_options={"moment_map": Settings(edge_blend=edge_blend)})
+    # their task: the moved vertex alone is free
+    r = inverse.fit_scene(sc, [target], {"caster.vertex_positions": ("vertex", 2)}, iterations=iterations, lr=lr,
+                          spp=4, raster_options={"moment_map": Settings(edge_blend=edge_blend)})
     cpu = time.process_time() - t0
-    V = r.value["caster.vertex_positions"].reshape(-1, 3)
-    err = lambda V: max(np.linalg.norm(_on_floor(v) - _on_floor(t)) for v, t in zip(V, SQUARE))
+    V = start.copy()
+    V[2] += r.value["caster.vertex_positions"]
+    err = lambda V: np.linalg.norm(_on_floor(V[2]) - _on_floor(SQUARE[2]))
     print(f"square caster corner from its shadow ({res}^2, 4 spp, {iterations} Adam steps, lr {lr}, "
-          f"light-view edge blending {'on' if edge_blend else 'off'}, all 12 "
-          f"coordinates free): max corner error on the floor (along the light's rays) {err(start):.4f} -> "
+          f"light-view edge blending {'on' if edge_blend else 'off'}, the corner's 3 coordinates free): "
+          f"its error on the floor (along the light's rays) {err(start):.4f} -> "
           f"{err(V):.4f}, {cpu:.1f} s CPU, {r.seconds:.1f} s wall")
     return cpu / iterations, err(V)
 

@@ -84,13 +84,6 @@ def _row(area):
             out["raster"][0], out["direct_projective"][0])
 
 
-if __name__ == "__main__":
-    import mitsuba_plugins
-    mitsuba_plugins.register()
-    for r in run():
-        print(r)
-
-
 def area_light_task(eps=0.1, fd_spp=1024, spps=(4, 16), reps=2):
     """redner's test_shadow_light (benchmarks.bench_fit_shadows): d(image mean)/d(light
     translation) by raster and by direct_projective at a few spp, each against
@@ -140,3 +133,10 @@ def area_light_task(eps=0.1, fd_spp=1024, spps=(4, 16), reps=2):
         print(f"area-light task, {name}: gradient {np.round(g, 5)} vs finite difference {np.round(fd, 5)}: "
               f"max component error {100 * err:.1f} % of |fd|, {sec:.2f} s CPU per step")
     return out, fd
+
+
+if __name__ == "__main__":
+    import mitsuba_plugins
+    mitsuba_plugins.register()
+    for r in run():
+        print(r)

@@ -14,11 +14,13 @@ parameters, each in one of these ways (``params``: {key: how}):
 ``("rotate", axis)`` an angle in degrees about ``axis`` through the centre of the
                    shape's vertices (``vertex_positions``) or the transform's origin
                    (``to_world``)
+``("vertex", i)``  a 3-vector offset of vertex ``i`` of ``vertex_positions`` alone
+                   (a corner of a caster from its shadow)
 ================== ==================================================================
 
-Shadows of point and spot lights carry gradients with respect to the
-light's pose and the casters (Mitsuba's own integrators give none for a point
-light's ``position``).  Progress with tqdm, checkpoints (.npz, atomic) every
+Shadows of point, spot, directional and area lights carry gradients with
+respect to the light's pose and the casters (Mitsuba's own integrators give
+none for a point light's ``position``).  Progress with tqdm, checkpoints (.npz, atomic) every
 ``checkpoint_every`` steps, resumable.
 """
 from __future__ import annotations
@@ -61,9 +63,17 @@ class _Latent:
             self.init = np.zeros(1)
             if not is_transform:
                 self.centre = np.array(dr.unravel(mi.Point3f, self.base)).mean(1)
+        elif self.how == "vertex" and key.endswith("vertex_positions") and len(how) == 2:
+            n = dr.width(self.base) // 3
+            if not isinstance(how[1], (int, np.integer)) or not 0 <= how[1] < n:
+                raise ReliefError(f"fit_scene: params[{key!r}]: vertex: expected an index in [0, {n}), "
+                                  f"got {how[1]!r}")
+            self.index = int(how[1])
+            self.init = np.zeros(3)
         else:
             raise ReliefError(f"fit_scene: params[{key!r}]: expected 'value', 'translate' (to_world, "
-                              f"vertex_positions) or ('rotate', axis), got {how!r}")
+                              f"vertex_positions), ('rotate', axis) or ('vertex', i) (vertex_positions), "
+                              f"got {how!r}")
 
     def apply(self, params, x):
         """Set the parameter from the latent ``x`` (mi.Float of len(init))."""
@@ -80,6 +90,12 @@ class _Latent:
             else:
                 n = dr.width(b) // 3
                 params[self.key] = b + dr.ravel(mi.Point3f(t) + dr.zeros(mi.Point3f, n))
+            return
+        if self.how == "vertex":
+            n = dr.width(b) // 3
+            t = mi.Vector3f(comp(0), comp(1), comp(2))
+            moved = dr.arange(mi.UInt32, n) == self.index
+            params[self.key] = b + dr.ravel(dr.select(moved, mi.Point3f(t), mi.Point3f(0.0)))
             return
         R = mi.Transform4f().rotate(mi.Vector3f(*[float(a) for a in self.axis]), comp(0))
         if hasattr(b, "matrix"):
@@ -123,7 +139,7 @@ def fit_scene(scene, targets, params: dict, *, iterations: int = 100, lr: float 
         raise ReliefError(f"fit_scene: scene: expected a mitsuba Scene, got {type(scene).__name__}")
     if not isinstance(params, dict) or not params:
         raise ReliefError("fit_scene: params: expected a dict {mi.traverse key: 'value' | 'translate' | "
-                          "('rotate', axis)}")
+                          "('rotate', axis) | ('vertex', i)}")
     for name, v, lo in (("iterations", iterations, 0), ("checkpoint_every", checkpoint_every, 0)):
         if not isinstance(v, (int, np.integer)) or v < lo:
             raise ReliefError(f"fit_scene: {name}: expected an integer >= {lo}, got {v!r}")

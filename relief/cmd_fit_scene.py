@@ -18,8 +18,9 @@ def add_scene_parser(kinds):
     p.add_argument("--target", action="append", required=True, metavar="IMAGE",
                    help="target image (EXR, or PNG/JPEG taken as sRGB), one per sensor in order")
     p.add_argument("--fit", action="append", required=True, metavar="KEY=HOW",
-                   help="mi.traverse key and how to fit it: value, translate, or rotate:AX,AY,AZ "
-                        "(e.g. lamp.position=value, box.vertex_positions=rotate:0,1,0); repeatable")
+                   help="mi.traverse key and how to fit it: value, translate, rotate:AX,AY,AZ or vertex:I "
+                        "(e.g. lamp.position=value, box.vertex_positions=rotate:0,1,0, "
+                        "caster.vertex_positions=vertex:2); repeatable")
     p.add_argument("-o", "--outdir", default="out/fit_scene", help="output folder (default out/fit_scene)")
     p.add_argument("--iterations", type=int, default=100, help="Adam steps (default 100)")
     p.add_argument("--lr", type=float, default=0.02, help="Adam's learning rate (default 0.02)")
@@ -48,10 +49,15 @@ def parse_fit(specs) -> dict:
             if len(axis) != 3:
                 raise ReliefError(f"--fit {s!r}: expected rotate:AX,AY,AZ (three numbers)")
             out[key] = ("rotate", axis)
+        elif how.startswith("vertex:"):
+            i = how[len("vertex:"):]
+            if not i.isdigit():
+                raise ReliefError(f"--fit {s!r}: expected vertex:I (a vertex index)")
+            out[key] = ("vertex", int(i))
         elif how in ("value", "translate"):
             out[key] = how
         else:
-            raise ReliefError(f"--fit {s!r}: expected value, translate or rotate:AX,AY,AZ, got {how!r}")
+            raise ReliefError(f"--fit {s!r}: expected value, translate, rotate:AX,AY,AZ or vertex:I, got {how!r}")
     return out
 
 
