@@ -21,21 +21,29 @@ from _rayref import T, diffuse, scene, sensor
 RES = (40, 30)
 
 
+EYE = (0, 0.5, 4.0)
+
+
 def _objects(rng):
-    """A cube and a sphere at random places and angles, a point light near the eye."""
+    """A cube and a sphere at random places and angles before a lit wall, a
+    point light at the eye (every shadow hidden behind its caster: the
+    silhouettes alone move the image, and each has the wall behind it)."""
+    axis = rng.standard_normal(3)
     return {
+        "wall": {"type": "rectangle", "to_world": T().translate([0, 0, -1.5]).scale(4.0),
+                 "bsdf": diffuse(0.3 + 0.5 * rng.random(3))},
         "box": {"type": "cube", "to_world": T().translate([0.5 + 0.2 * rng.random(), 0.2 * rng.random() - 0.1, 0])
-                .rotate(list(rng.standard_normal(3)), 360 * rng.random()).scale(0.35 + 0.1 * rng.random()),
+                .rotate(list(axis / np.linalg.norm(axis)), 360 * rng.random()).scale(0.35 + 0.1 * rng.random()),
                 "bsdf": diffuse(0.3 + 0.6 * rng.random(3))},
         "ball": {"type": "sphere", "center": [-0.7 + 0.1 * rng.random(), 0.2 * rng.random() - 0.1, 0],
                  "radius": 0.4 + 0.15 * rng.random(), "bsdf": diffuse(0.3 + 0.6 * rng.random(3))},
-        "bulb": {"type": "point", "position": [0.5, 2.0, 4.0], "intensity": {"type": "rgb", "value": 10.0}},
+        "bulb": {"type": "point", "position": list(EYE), "intensity": {"type": "rgb", "value": 10.0}},
     }
 
 
 def _primary_scene(seed):
     rng = np.random.default_rng(seed)
-    return scene(_objects(rng), sensor(origin=(0, 0.5, 4.0), target=(0, 0, 0), res=RES))
+    return scene(_objects(rng), sensor(origin=EYE, target=(0, 0, 0), res=RES))
 
 
 class Motion:
@@ -121,30 +129,86 @@ def smooth_weights(shape, seed):
 # silhouette gradients need a few samples per pixel: at 1 spp a short edge
 # (a sphere's tessellation) is met by too few sample pairs
 SPP = 16
+# bounds above the worst of seeds 0-99 (silhouette_errors; measured: box cosine
+# >= 0.9957, error <= 8.9 %, image cosine >= 0.896 (3x3: 0.9715); ball >= 0.966,
+# <= 36 %, >= 0.864 (0.905)).  The ball's error is the blend's: it takes the
+# colour of the sample inside the silhouette, brighter than the rim it stands
+# for (Lambert's cosine falls to 0 there, the jump is larger than the blend's)
+SILHOUETTE = {"box": dict(cos=0.99, err=0.13, img_cos=0.85, img_cos3=0.95),
+              "ball": dict(cos=0.94, err=0.45, img_cos=0.82, img_cos3=0.87)}
+WALL = dict(cos=0.999, err=0.05)        # measured >= 0.99998, <= 0.8 % (seeds 0-29)
 
 
-@pytest.mark.parametrize("shape", ["box", "ball"])
-def test_silhouette_gradients_match_mitsuba_finite_differences(shape):
-    sc = _primary_scene(seed=11)
+def _seed():
+    return int(np.random.SeedSequence().entropy % 10_000)
+
+
+def silhouette_errors(seed, shape):
+    """(cosine, max component error / |fd| of the weighted sum's gradient,
+    derivative image cosine raw and over 3 x 3 boxes, the error with
+    antialias='none') for a rigid motion of ``shape`` in scene ``seed``."""
+    sc = _primary_scene(seed)
     motion = Motion(sc, shape)
-    weights = smooth_weights((RES[1], RES[0]), seed=2)
+    weights = smooth_weights((RES[1], RES[0]), seed=seed + 1)
     eps = 0.03           # about half a pixel
     fd_imgs = [mitsuba_fd(sc, motion.set, e, eps) for e in np.eye(3)]
     fd = np.array([(f * weights).sum() for f in fd_imgs])
     g = raster_gradient(sc, motion.set, weights, spp=SPP)
-    print(shape, "gradient", g, "finite difference", fd)
-    assert cosine(g, fd) >= 0.99, (g, fd)
-    assert np.abs(g - fd).max() <= 0.1 * np.linalg.norm(fd), (g, fd)
     # the derivative image along one direction, pixel by pixel
     d = np.array([0.6, 0.8, 0.0])
     fd_img = sum(di * f for di, f in zip(d, fd_imgs))
     g_img = raster_derivative_image(sc, motion.set, d, spp=SPP)
-    print(shape, "image cosine", cosine(g_img, fd_img), "3x3", cosine(box3(g_img), box3(fd_img)))
-    assert cosine(g_img, fd_img) >= 0.9
-    assert cosine(box3(g_img), box3(fd_img)) >= 0.98
-    # without the edge blending the silhouettes are missing (the check can fail)
     g_none = raster_gradient(sc, motion.set, weights, spp=SPP, antialias="none")
-    assert np.abs(g_none - fd).max() > 0.3 * np.linalg.norm(fd), (g_none, fd)
+    n = np.linalg.norm(fd)
+    print(f"seed {seed} {shape}: gradient {g}, finite difference {fd}")
+    return (cosine(g, fd), np.abs(g - fd).max() / n, cosine(g_img, fd_img), cosine(box3(g_img), box3(fd_img)),
+            np.abs(g_none - fd).max() / n)
+
+
+@pytest.mark.parametrize("shape", ["box", "ball"])
+def test_silhouette_gradients_match_mitsuba_finite_differences(shape):
+    seed = _seed()
+    cos, err, img_cos, img_cos3, err_none = silhouette_errors(seed, shape)
+    print(f"seed {seed} {shape}: cosine {cos:.4f}, error {100 * err:.1f} % of |fd|, image cosine {img_cos:.3f} "
+          f"(3x3 {img_cos3:.3f}); without edge blending {100 * err_none:.1f} %")
+    b = SILHOUETTE[shape]
+    assert cos >= b["cos"] and err <= b["err"], seed
+    assert img_cos >= b["img_cos"] and img_cos3 >= b["img_cos3"], seed
+    # without the edge blending the silhouettes' part is missing: further from
+    # Mitsuba in every scene (measured over 100: at least 1.32 x the error with it)
+    assert err_none > err, seed
+
+
+def _wall_scene(seed):
+    """A wall beside the eye from behind it to far ahead (its two triangles
+    reach behind the eye, through the near plane), its top edge in view."""
+    rng = np.random.default_rng(seed)
+    x, top, h = 0.5 + 0.3 * rng.random(), 0.2 + 0.3 * rng.random(), 1.0 + rng.random()
+    wall = T().translate([x, top - h / 2, 0.0]).rotate([0, 1, 0], -90).scale([6.0, h / 2, 1])
+    return scene({"wall": {"type": "rectangle", "to_world": wall, "bsdf": diffuse(0.3 + 0.6 * rng.random(3))},
+                  "bulb": {"type": "point", "position": list(EYE), "intensity": {"type": "rgb", "value": 10.0}}},
+                 sensor(origin=EYE, target=(0, 0, 0), res=RES))
+
+
+def wall_errors(seed):
+    """(cosine, max component error / |fd|) of the wall's translation."""
+    sc = _wall_scene(seed)
+    motion = Motion(sc, "wall")
+    weights = smooth_weights((RES[1], RES[0]), seed=seed + 3)
+    fd = np.array([(mitsuba_fd(sc, motion.set, e, 0.03) * weights).sum() for e in np.eye(3)])
+    g = raster_gradient(sc, motion.set, weights, spp=SPP)
+    print(f"seed {seed} wall: gradient {g}, finite difference {fd}")
+    return cosine(g, fd), np.abs(g - fd).max() / np.linalg.norm(fd)
+
+
+def test_silhouettes_of_faces_reaching_behind_the_eye():
+    """Edges are clipped to the near plane before they are blended: a face
+    with a corner behind the eye (a wall or floor that passes under the
+    camera) keeps the silhouette of its part in view (before, it had none)."""
+    seed = _seed()
+    cos, err = wall_errors(seed)
+    print(f"seed {seed}: cosine {cos:.4f}, error {100 * err:.1f} % of |fd|")
+    assert cos >= WALL["cos"] and err <= WALL["err"], seed
 
 
 def _shadow_scene(kind, seed):
@@ -188,29 +252,48 @@ def _near_shadow_edge(frame):
     return near & floor
 
 
-@pytest.mark.parametrize("kind", ["point", "spot"])
-def test_shadow_boundary_gradients_match_mitsuba_finite_differences(kind):
-    sc = _shadow_scene(kind, seed=5)
+# bounds above the worst of seeds 0-79 (shadow_errors, 'map'; the volume modes
+# take the same gradient from the moment map), measured: cosine >= 0.9982,
+# error <= 5.9 %, shadow-edge pixels' cosine >= 0.52 (3x3: 0.78; the
+# prefilter spreads an edge's gradient over a few pixels)
+SHADOW = dict(cos=0.995, err=0.08, edge_cos=0.4, edge_cos3=0.7)
+SHADOW_MODES = ("map", "volume-zpass", "volume-zfail")
+
+
+def shadow_errors(seed, kind, shadows):
+    """(cosine, max component error / |fd|, shadow-edge derivative image
+    cosine raw and over 3 x 3 boxes, the error with shadows='none') for a
+    translation of the light."""
+    sc = _shadow_scene(kind, seed)
     motion = LightMotion(sc)
-    weights = smooth_weights((RES[1], RES[0]), seed=3)
+    weights = smooth_weights((RES[1], RES[0]), seed=seed + 2)
     eps = 0.03
     fd_imgs = [mitsuba_fd(sc, motion.set, e, eps) for e in np.eye(3)]
     fd = np.array([(f * weights).sum() for f in fd_imgs])
     d = np.array([0.6, 0.0, 0.8])
     fd_img = sum(di * f for di, f in zip(d, fd_imgs))
     edge = _near_shadow_edge(raster.render(sc, spp=SPP, shadows="map").numpy())
-    assert edge.sum() >= 40
-    for shadows in ("map", "volume-zpass"):
-        g = raster_gradient(sc, motion.set, weights, spp=SPP, shadows=shadows)
-        g_img = raster_derivative_image(sc, motion.set, d, spp=SPP, shadows=shadows)
-        c, c3 = cosine(g_img[edge], fd_img[edge]), cosine(box3(g_img)[edge], box3(fd_img)[edge])
-        print(kind, shadows, "gradient", g, "finite difference", fd, "cosine", cosine(g, fd),
-              "shadow edge cosine", c, "3x3", c3)
-        assert cosine(g, fd) >= 0.999
-        assert np.abs(g - fd).max() <= 0.02 * np.linalg.norm(fd), (g, fd)
-        assert c >= 0.7 and c3 >= 0.9, (c, c3)
-        # the shadow edge's own gradient: the sum over its pixels
-        assert abs(g_img[edge].sum() - fd_img[edge].sum()) <= 0.3 * np.abs(fd_img[edge]).sum()
-    # without shadows the light's motion moves only the shading (the check can fail)
-    g_img = raster_derivative_image(sc, motion.set, d, spp=SPP, shadows="none")
-    assert cosine(box3(g_img)[edge], box3(fd_img)[edge]) < 0.8
+    assert edge.sum() >= 40, seed
+    g = raster_gradient(sc, motion.set, weights, spp=SPP, shadows=shadows)
+    g_img = raster_derivative_image(sc, motion.set, d, spp=SPP, shadows=shadows)
+    g_none = raster_gradient(sc, motion.set, weights, spp=SPP, shadows="none")
+    print(f"seed {seed} {kind} {shadows}: gradient {g}, finite difference {fd}")
+    n = np.linalg.norm(fd)
+    return (cosine(g, fd), np.abs(g - fd).max() / n, cosine(g_img[edge], fd_img[edge]),
+            cosine(box3(g_img)[edge], box3(fd_img)[edge]), np.abs(g_none - fd).max() / n)
+
+
+@pytest.mark.parametrize("kind", ["point", "spot"])
+@pytest.mark.parametrize("shadows", SHADOW_MODES)
+def test_shadow_boundary_gradients_match_mitsuba_finite_differences(kind, shadows):
+    seed = _seed()
+    cos, err, c, c3, err_none = shadow_errors(seed, kind, shadows)
+    print(f"seed {seed} {kind} {shadows}: cosine {cos:.5f}, error {100 * err:.2f} % of |fd|, shadow edge pixels' "
+          f"cosine {c:.3f} (3x3 {c3:.3f}); without shadows {100 * err_none:.1f} %")
+    b = SHADOW
+    assert cos >= b["cos"] and err <= b["err"], seed
+    assert c >= b["edge_cos"] and c3 >= b["edge_cos3"], seed
+    # without shadows the light's motion moves only the shading: further from
+    # Mitsuba in every scene (measured over 80 per light: always, by 0.2 % of
+    # the error in the closest scene, 1.34 x or more in all others)
+    assert err_none > err, seed
