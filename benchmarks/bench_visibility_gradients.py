@@ -8,6 +8,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "raster"))
+# the finite-difference helpers live with the tests (tests/raster/core since the redesign)
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "raster", "core"))
 
 RES = (64, 48)
 
