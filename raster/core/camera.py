@@ -37,7 +37,7 @@ camera does not recompile.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import drjit as dr
 import mitsuba as mi
@@ -156,6 +156,13 @@ class Camera:
     @property
     def origin(self) -> np.ndarray:
         return self.to_world[:3, 3].copy()
+
+    def with_opaque_clip(self) -> "Camera":
+        """This camera with ``near`` and ``far`` as opaque Dr.Jit scalars: a light
+        view's clip planes follow the scene's bounds, and as literals they
+        recompiled the clipper's kernels whenever the geometry moved."""
+        return replace(self, near=dr.opaque(mi.Float, float(self.near)),
+                       far=dr.opaque(mi.Float, float(self.far)))
 
     def opaque(self) -> dict:
         """The per-frame constants as opaque Dr.Jit scalars (no recompiles)."""

@@ -30,7 +30,6 @@ become differentiable with respect to the light's ``position`` /
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -276,11 +275,7 @@ def moments(data, view: _View, settings: Settings, exclude_parts=()):
         v = [dr.select(keep, p, dr.nan) for p in v]       # dropped by the clipper
     v = [dr.detach(p) for p in v]
     drop = _backface.drop_facing(data, None if view.camera.orthographic else view.camera)
-    # near and far follow the scene's bounds: as literals they recompiled the
-    # clipper's kernels at every step of a fit that moves geometry (as in shadow_map)
-    cam = dataclasses.replace(view.camera, near=dr.opaque(mi.Float, float(view.camera.near)),
-                              far=dr.opaque(mi.Float, float(view.camera.far)))
-    frags = rasterize.fragments(v[0], v[1], v[2], cam, target, c=view.c, drop_facing=drop,
+    frags = rasterize.fragments(v[0], v[1], v[2], view.camera.with_opaque_clip(), target, c=view.c, drop_facing=drop,
                                 chunk=rasterize.CHUNK)
     zbuf = rasterize.depth_test(frags, rasterize.clear_depth(target))
     valid, tri, zr = rasterize.resolve(zbuf)

@@ -42,7 +42,6 @@ the point's texel that pass the comparison (1 = a hard lookup).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -203,8 +202,7 @@ def _render_view(data, v, keep, camera, res, back_faces, ortho=None):
     # the near plane enters the clipper as an opaque value too: a directional
     # light's view has its own (from the scene bounds along the light), and one
     # kernel must serve every light sample
-    camera = dataclasses.replace(camera, near=dr.opaque(mi.Float, float(camera.near)),
-                                 far=dr.opaque(mi.Float, float(camera.far)))
+    camera = camera.with_opaque_clip()
     # faces of closed meshes turned away from the light never hold the nearest
     # depth (raster.core.backface); with back_faces only those are drawn
     drop = None if back_faces else _backface.drop_facing(data, None if ortho is not None else camera)
