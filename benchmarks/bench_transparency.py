@@ -53,7 +53,7 @@ def bench_scene(count: int, res: int = RES):
     d = {"type": "scene",
          "sensor": {"type": "perspective", "fov": 45,
                     "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 4], target=[0, 0, 0], up=[0, 1, 0]),
-                    "film": {"type": "hdrfilm", "width": res, "height": res}},
+                    "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}}},
          "sun": {"type": "directional", "direction": [0.3, -0.4, -1.0], "irradiance": rgb([3.0] * 3)}}
     wall = _mesh("wall", wall_p, wall_f)
     wall.set_bsdf(mi.load_dict({"type": "diffuse", "reflectance": rgb((0.5, 0.5, 0.5))}))

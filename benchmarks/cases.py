@@ -62,7 +62,7 @@ def scene(n_triangles: int, res: int, lights: str = "shade"):
         "type": "scene",
         "sensor": {"type": "perspective", "fov": 45,
                    "to_world": mi.ScalarTransform4f().look_at(origin=[0, 1.5, 4], target=[0, 0.5, 0], up=[0, 1, 0]),
-                   "film": {"type": "hdrfilm", "width": res, "height": res}},
+                   "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}}},
         "ball": mesh("ball", P, F, N),
         "floor": mesh("floor", FLOOR, FLOOR_FACES),
         **_emitters(lights),

@@ -11,6 +11,8 @@ import numpy as np
 
 from mitsuba_plugins import ReliefError
 
+from . import reconstruction as _reconstruction
+
 
 @dataclass
 class Frame:
@@ -66,13 +68,26 @@ def assemble(data, target, gb, color, *, lit, stencil) -> Frame:
     filter of each pixel's samples), the G-buffer ``gb`` (AOVs at each pixel's
     representative sample) and the shadow outputs ``lit`` and ``stencil``."""
     H, W = data.camera.height, data.camera.width
+    if target.spp == 1:
+        # one sample per pixel: it is the representative one
+        valid, depth, normal, uv, part = gb.valid, gb.t, gb.n, gb.uv, gb.part
+        if not _reconstruction.is_box(target.rfilter):
+            # the filter gathers the colour: evaluate it with the AOVs in one
+            # kernel (a gather's source left lazy is a kernel of its own per
+            # channel, each recomputing the G-buffer and the shading)
+            dr.eval(color, valid, depth, normal, uv, part)
+    else:
+        # the same, and the AOVs are gathered at the representative samples
+        dr.eval(color, gb.valid, gb.t, gb.n, gb.uv, gb.part)
+        rep = target.representative_samples()
+        valid = dr.gather(mi.Bool, gb.valid, rep)
+        depth = dr.gather(mi.Float, gb.t, rep)
+        normal = dr.gather(mi.Vector3f, gb.n, rep)
+        uv = dr.gather(mi.Point2f, gb.uv, rep)
+        part = dr.gather(mi.UInt32, gb.part, rep, valid)
+    normal = dr.select(valid, normal, 0.0)
+    uv = dr.select(valid, uv, 0.0)
     color = target.resolve(color)
-    rep = target.representative_samples()
-    valid = dr.gather(mi.Bool, gb.valid, rep)
-    depth = dr.gather(mi.Float, gb.t, rep)
-    normal = dr.select(valid, dr.gather(mi.Vector3f, gb.n, rep), 0.0)
-    uv = dr.select(valid, dr.gather(mi.Point2f, gb.uv, rep), 0.0)
-    part = dr.gather(mi.UInt32, gb.part, rep, valid)
     shape_index = dr.select(valid, dr.gather(mi.Int32, data.part_scene_index, part, valid), -1) \
         if data.parts else dr.full(mi.Int32, -1, W * H)
     if not mi.is_rgb:

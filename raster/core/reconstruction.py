@@ -44,29 +44,57 @@ def axis_weights(rfilter, n: int) -> np.ndarray:
 def resolve(target, values, rfilter):
     """Per pixel: sum of weight x value over the samples of every pixel within
     the filter's radius, over the sum of those weights (pixel-major values, as
-    :meth:`raster.core.rasterize.Target.resolve`)."""
-    if dr.depth_v(values) > 1:
-        return type(values)(*[resolve(target, values[i], rfilter) for i in range(len(values))])
+    :meth:`raster.core.rasterize.Target.resolve`).
+
+    The weights are separable and so is the image-edge mask, so this runs as
+    two 1-D passes (rows of samples, then columns): (2R + 1) n gathers per
+    pass instead of ((2R + 1) n)^2, and the weight sum is the product of the
+    two axes' sums."""
+    channels = [values[i] for i in range(len(values))] if dr.depth_v(values) > 1 else [values]
+    dr.eval(channels)   # together: one kernel, not one per channel at its first gather
     n, W, H = target.n, target.width, target.height
     w = axis_weights(rfilter, n)
     R = (w.shape[0] - 1) // 2
+    # pass 1, along x: per (pixel, sample row j) the weighted sum over the
+    # samples (i, j) of the pixels px - R .. px + R of the same row
+    row = dr.arange(mi.UInt32, W * H * n)
+    pix = row // n
+    j = row - pix * n
+    py = mi.Int32(pix // W)
+    px = mi.Int32(pix) - py * W
+    rows = [dr.zeros(mi.Float, W * H * n) for _ in channels]
+    for dx in range(-R, R + 1):
+        qx = px + dx
+        inside = (qx >= 0) & (qx < W)
+        base = mi.UInt32(dr.select(inside, py * W + qx, 0)) * (n * n) + j * n
+        for i in range(n):
+            wt = float(w[dx + R, i])
+            if wt == 0.0:
+                continue
+            for k, v in enumerate(channels):
+                rows[k] += dr.select(inside, dr.gather(mi.Float, v, base + i, inside) * wt, 0.0)
+    dr.eval(rows)
+    # pass 2, along y: per pixel the weighted sum of the rows j of the pixels
+    # py - R .. py + R of the same column
     pix = dr.arange(mi.UInt32, W * H)
     py = mi.Int32(pix // W)
     px = mi.Int32(pix) - py * W
-    acc = dr.zeros(mi.Float, W * H)
-    wsum = dr.zeros(mi.Float, W * H)
-    for dy in range(-R, R + 1):
-        for dx in range(-R, R + 1):
-            qx, qy = px + dx, py + dy
-            inside = (qx >= 0) & (qx < W) & (qy >= 0) & (qy < H)
-            base = mi.UInt32(dr.select(inside, qy * W + qx, 0)) * (n * n)
-            for j in range(n):
-                for i in range(n):
-                    # the neighbour's sample (i, j) seen from this pixel's centre
-                    wt = float(w[dx + R, i] * w[dy + R, j])
-                    if wt == 0.0:
-                        continue
-                    v = dr.gather(mi.Float, values, base + (j * n + i), inside)
-                    acc += dr.select(inside, v * wt, 0.0)
-                    wsum += dr.select(inside, wt, 0.0)
-    return acc * dr.rcp(dr.select(wsum > 0, wsum, 1.0))
+    out = [dr.zeros(mi.Float, W * H) for _ in channels]
+    wsum_x = dr.zeros(mi.Float, W * H)
+    wsum_y = dr.zeros(mi.Float, W * H)
+    for d in range(-R, R + 1):
+        qx, qy = px + d, py + d
+        wsum_x += dr.select((qx >= 0) & (qx < W), float(w[d + R].sum()), 0.0)
+        inside = (qy >= 0) & (qy < H)
+        wsum_y += dr.select(inside, float(w[d + R].sum()), 0.0)
+        base = mi.UInt32(dr.select(inside, qy * W + px, 0)) * n
+        for jj in range(n):
+            wt = float(w[d + R, jj])
+            if wt == 0.0:
+                continue
+            for k, h in enumerate(rows):
+                out[k] += dr.select(inside, dr.gather(mi.Float, h, base + jj, inside) * wt, 0.0)
+    wsum = wsum_x * wsum_y
+    inv = dr.rcp(dr.select(wsum > 0, wsum, 1.0))
+    out = [o * inv for o in out]
+    return type(values)(*out) if dr.depth_v(values) > 1 else out[0]
