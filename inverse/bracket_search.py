@@ -64,17 +64,24 @@ class Evaluations:
         x = min(pts, key=lambda k: reduce(self.known[k]))
         return x, float(reduce(self.known[x]))
 
-    def bracket(self, reduce, lo, hi):
+    def bracket(self, reduce, lo, hi, min_gap: float = 0.0):
         """(a, b, c) of evaluated points in [lo, hi] with b the best and a < b < c
-        its nearest evaluated neighbours, when both are worse; else None."""
+        its nearest evaluated neighbours at least ``min_gap`` from b, when both
+        are worse; else None.  (A neighbour closer than the loss's noise can
+        resolve is worse or better by noise alone: it makes a false bracket.)"""
         pts = sorted(k for k in self.order if lo <= k <= hi)
         if len(pts) < 3:
             return None
-        vals = [float(reduce(self.known[k])) for k in pts]
-        i = int(np.argmin(vals))
-        if i in (0, len(pts) - 1):
+        vals = {k: float(reduce(self.known[k])) for k in pts}
+        b = min(pts, key=vals.get)
+        left = [k for k in pts if k <= b - min_gap and k < b]
+        right = [k for k in pts if k >= b + min_gap and k > b]
+        if not left or not right:
             return None
-        return pts[i - 1], pts[i], pts[i + 1]
+        a, c = left[-1], right[0]
+        if vals[a] <= vals[b] or vals[c] <= vals[b]:
+            return None
+        return a, b, c
 
 
 def scan_points(lo: float, hi: float, n: int) -> list[float]:
@@ -82,13 +89,14 @@ def scan_points(lo: float, hi: float, n: int) -> list[float]:
     return [float(x) for x in np.linspace(lo, hi, int(n))]
 
 
-def _refine(ev, reduce, lo, hi, xtol):
+def _refine(ev, reduce, lo, hi, xtol, min_gap=0.0):
     """Brent on ``reduce(f)`` in [lo, hi]: from a bracket of evaluated points
-    when one exists (no new evaluations to start), else bounded Brent.
-    Returns scipy's success flag and message."""
+    (neighbours at least ``min_gap`` apart) when one exists (no new
+    evaluations to start), else bounded Brent. Returns scipy's success flag
+    and message."""
     from scipy.optimize import minimize_scalar
     f = ev.objective(reduce)
-    br = ev.bracket(reduce, lo, hi)
+    br = ev.bracket(reduce, lo, hi, min_gap)
     if br is not None:
         # Brent's stopping test: |x - mid| <= 2 tol |x| - (b - a) / 2, i.e. a bracket of about 4 tol |x|
         tol = xtol / (4.0 * max(abs(br[1]), 1e-12))
@@ -123,6 +131,11 @@ def scan_and_refine(ev: Evaluations, lo: float, hi: float, n_scan: int, xtol: fl
     coarse = fine if coarse is None else coarse
     xs = scan_points(lo, hi, n_scan)
     cell = (hi - lo) / (n_scan - 1)
+    # Points closer than a quarter of the fine grid's step differ in loss by
+    # about its noise: the coarse parabola's vertex was rendered 1.3e-4 from a
+    # grid point and, worse by noise, bracketed Brent on the wrong side of the
+    # basin (2.2e-2 off behind lettering). Such a neighbour does not bracket.
+    min_gap = cell / 16
     window = (lo, hi)
     try:
         vals = [float(coarse(ev(x))) for x in xs]
@@ -145,7 +158,7 @@ def scan_and_refine(ev: Evaluations, lo: float, hi: float, n_scan: int, xtol: fl
                 ev(x)
             xb = ev.best(fine, a, c)[0]
             window = (max(a, xb - cell / 4), min(c, xb + cell / 4))
-        ok, msg = _refine(ev, fine, window[0], window[1], xtol)
+        ok, msg = _refine(ev, fine, window[0], window[1], xtol, min_gap if coarse is not fine else 0.0)
         x = ev.best(fine, *window)[0]
         if min(abs(x - lo), abs(x - hi)) < xtol:
             return x, "stalled", f"minimum on the bound of the range [{lo:g}, {hi:g}]: widen it"

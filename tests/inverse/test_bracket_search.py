@@ -59,3 +59,25 @@ def test_known_points_are_not_counted_again():
                          known=[(k, ev.known[k]) for k in ev.order])
     x2, _, _ = scan_and_refine(replay, 1.0, 2.5, 9, 1e-3, fine=lambda v: v[0], coarse=lambda v: v[1])
     assert x2 == x and calls == []
+
+
+def test_a_point_next_to_another_makes_no_false_bracket():
+    """fit_ior behind lettering (seed 150 of its generated scenes): the coarse
+    parabola's vertex fell 1.3e-4 from a point of the fine grid, the fine
+    loss's noise made that point the worse of the two, and Brent, bracketed by
+    them, searched the wrong side of the basin (2.2e-2 off). The fine loss
+    here is the measured one (a parabola of curvature 6e-3 with its minimum
+    at 1.297) plus a frozen noise of 0.7 % of its value; the coarse level's
+    vertex is the measured one. A neighbour closer than a sixteenth of a scan
+    cell does not bracket: within fit_ior's goal of 5e-3 for every phase of
+    the noise (without that, 29 of 64 phases missed it)."""
+    rng = np.random.default_rng(int(np.random.SeedSequence().entropy % 10_000))
+    xmin, vertex = 1.297, 1.28112
+    for phase in rng.uniform(0, 2 * np.pi, 32):
+        def f(x, phase=phase):
+            fine = 1.366e-5 + 6.0e-3 * (x - xmin) ** 2 + 1e-7 * np.sin(2 * np.pi * x / 2e-4 + phase)
+            return [fine, (x - vertex) ** 2]
+        ev = Evaluations(f, budget=20)
+        x, status, msg = scan_and_refine(ev, 1.0, 2.5, 9, 1e-3, fine=lambda v: v[0], coarse=lambda v: v[1])
+        assert abs(x - xmin) <= 5e-3, (phase, x, status, msg)
+        assert len(ev.order) <= 20
