@@ -20,7 +20,10 @@ from mitsuba_plugins.envmap_convert import faces_to_cross, latlong_to_cube
 from . import textures
 from .common import camera
 
-T = mi.ScalarTransform4f
+def T() -> "mi.ScalarTransform4f":
+    """An identity transform of the active variant (looked up at call time, so
+    the module imports before a variant is set)."""
+    return mi.ScalarTransform4f()
 
 
 def _bitmap(arr, **kw):
