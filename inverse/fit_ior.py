@@ -112,7 +112,9 @@ def fit_ior(scene, target, param, *, init, method="scan", spp=0, seed=0, max_ste
     ``init``              the starting eta (``scan``: one more point of the scan when it lies
                           outside ``bounds``, which then grow to hold it)
     ``method``            ``"scan"`` (default), ``"lm"``, ``"bfgs"`` or ``"adam"``
-    ``spp``               samples per pixel of every render (0: the scene's sampler)
+    ``spp``               samples per pixel of every render (0: the scene's sampler count;
+                          ``scan``: four times it, as its renders share one seed and their
+                          noise moves the loss's minimum: SCAN_SPP_FACTOR)
     ``seed``              the fixed seed of every render
     ``max_steps``         renders (``scan``) or steps at most (default 20 / 20 / 30 / 100)
     ``rtol``, ``atol``    optimistix's termination tolerances (LM, BFGS)
@@ -191,6 +193,15 @@ def _validate_scan(bounds, scan, pyramid, init):
     return (lo, hi), int(scan), int(pyramid)
 
 
+# Every render of the scan uses the same seed, so the loss is one frozen noise
+# realisation: its minimum moves by how the noise projects onto d image / d eta.
+# Behind lettering at eta 1.30-1.36 (20 generated scenes, 96^2, a 64-spp
+# sampler) the scene's own count left 9 of 20 fits beyond 5e-3 (up to 2.1e-2);
+# twice it 2 (6.9e-3), four times it 1 (9.7e-3, the 256-spp target's own
+# noise: with a 4096-spp target that scene's minimum is 1.2e-3 from the truth).
+SCAN_SPP_FACTOR = 4
+
+
 def _scan(run, bounds, n_scan, pyramid, xtol, saved):
     """Coarse scan + coarse-to-fine Brent on the decorrelated squared error
     of every pyramid level; one render per step."""
@@ -199,7 +210,7 @@ def _scan(run, bounds, n_scan, pyramid, xtol, saved):
     from .split_render import coarse_levels, decorrelated_levels, render_halves
 
     r = run.renderer
-    spp = r.spp or int(r.scene.sensors()[r.sensor].sampler().sample_count())
+    spp = r.spp or SCAN_SPP_FACTOR * int(r.scene.sensors()[r.sensor].sampler().sample_count())
 
     def loss(x):
         with dr.suspend_grad():

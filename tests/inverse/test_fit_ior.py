@@ -56,10 +56,11 @@ def test_default_fit_recovers_eta_on_generated_scenes(case, tmp_path):
     # focusing near its back) changes little with eta: the basin is flat and the
     # fit's own noise moved the minimum by up to 1.1e-2 at 48² (README); the
     # goal of 5e-3 holds for the other backdrops only.
-    # Behind lettering seen through an analytic sphere the fit missed 5e-3 on
-    # 3 of 48 seeds (up to 1.7e-2, true eta 1.30-1.35, the 20 renders spent:
-    # the goal is not met there, README); the test asks for what holds.
-    tol = {"envmap": 1.2e-2, "lettering": 2.5e-2}.get(backdrop, 5e-3)
+    # Behind lettering seen through an analytic sphere at true eta 1.30-1.36,
+    # 1 of 20 seeds missed 5e-3 (9.7e-3: the 256-spp target's own noise; with
+    # the scene's own spp for the scan 9 of 20, up to 2.1e-2): the goal
+    # is not met there (README); the test asks for what holds.
+    tol = {"envmap": 1.2e-2, "lettering": 1.5e-2}.get(backdrop, 5e-3)
     assert abs(r.value - truth) <= tol, (seed, truth, init, r.value, r.status, r.message)
     assert r.renders <= 20 and r.status in ("converged", "budget"), (seed, r.renders, r.status)
     assert r.final_image.shape == target.shape
