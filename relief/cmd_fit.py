@@ -43,7 +43,8 @@ def add_common_args(p, default_outdir: str):
                    help="target image (EXR, or PNG/JPEG taken as sRGB); one per sensor where a fit allows several")
     p.add_argument("--param", required=True, metavar="KEY", help="mi.traverse key of the parameter to fit")
     p.add_argument("-o", "--outdir", default=default_outdir, help=f"output folder (default {default_outdir})")
-    p.add_argument("--spp", type=int, default=0, help="samples per pixel of every render (default: the scene's)")
+    p.add_argument("--spp", type=int, default=0, help="samples per pixel of every render (default: the scene's sampler count; "
+                   "fit ior's scan: four times it)")
     p.add_argument("--seed", type=int, default=0, help="the fixed seed of every render (default 0)")
     p.add_argument("--max-steps", type=int, default=None, help="steps at most")
     p.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
