@@ -55,6 +55,7 @@ def resolve(target, values, rfilter):
     n, W, H = target.n, target.width, target.height
     w = axis_weights(rfilter, n)
     R = (w.shape[0] - 1) // 2
+
     # pass 1, along x: per (pixel, sample row j) the weighted sum over the
     # samples (i, j) of the pixels px - R .. px + R of the same row
     row = dr.arange(mi.UInt32, W * H * n)
@@ -62,39 +63,47 @@ def resolve(target, values, rfilter):
     j = row - pix * n
     py = mi.Int32(pix // W)
     px = mi.Int32(pix) - py * W
-    rows = [dr.zeros(mi.Float, W * H * n) for _ in channels]
-    for dx in range(-R, R + 1):
-        qx = px + dx
-        inside = (qx >= 0) & (qx < W)
-        base = mi.UInt32(dr.select(inside, py * W + qx, 0)) * (n * n) + j * n
-        for i in range(n):
-            wt = float(w[dx + R, i])
-            if wt == 0.0:
-                continue
-            for k, v in enumerate(channels):
-                rows[k] += dr.select(inside, dr.gather(mi.Float, v, base + i, inside) * wt, 0.0)
+
+    def along_x(d):
+        inside = (px + d >= 0) & (px + d < W)
+        return inside, mi.UInt32(dr.select(inside, py * W + px + d, 0)) * (n * n) + j * n
+    rows = _taps(channels, W * H * n, along_x, w, R, n)
     dr.eval(rows)
+
     # pass 2, along y: per pixel the weighted sum of the rows j of the pixels
     # py - R .. py + R of the same column
     pix = dr.arange(mi.UInt32, W * H)
     py = mi.Int32(pix // W)
     px = mi.Int32(pix) - py * W
-    out = [dr.zeros(mi.Float, W * H) for _ in channels]
-    wsum_x = dr.zeros(mi.Float, W * H)
-    wsum_y = dr.zeros(mi.Float, W * H)
-    for d in range(-R, R + 1):
-        qx, qy = px + d, py + d
-        wsum_x += dr.select((qx >= 0) & (qx < W), float(w[d + R].sum()), 0.0)
-        inside = (qy >= 0) & (qy < H)
-        wsum_y += dr.select(inside, float(w[d + R].sum()), 0.0)
-        base = mi.UInt32(dr.select(inside, qy * W + px, 0)) * n
-        for jj in range(n):
-            wt = float(w[d + R, jj])
-            if wt == 0.0:
-                continue
-            for k, h in enumerate(rows):
-                out[k] += dr.select(inside, dr.gather(mi.Float, h, base + jj, inside) * wt, 0.0)
-    wsum = wsum_x * wsum_y
+
+    def along_y(d):
+        inside = (py + d >= 0) & (py + d < H)
+        return inside, mi.UInt32(dr.select(inside, (py + d) * W + px, 0)) * n
+    out = _taps(rows, W * H, along_y, w, R, n)
+    wsum = _edge_weight_sum(px, W, w, R) * _edge_weight_sum(py, H, w, R)
     inv = dr.rcp(dr.select(wsum > 0, wsum, 1.0))
     out = [o * inv for o in out]
     return type(values)(*out) if dr.depth_v(values) > 1 else out[0]
+
+
+def _taps(sources, size, tap, w, R, n):
+    """Per output lane, over d in [-R, R] and k < n: the sum of w[d + R, k] x
+    source[base + k], where ``tap(d)`` gives (inside, base) of offset d."""
+    out = [dr.zeros(mi.Float, size) for _ in sources]
+    for d in range(-R, R + 1):
+        inside, base = tap(d)
+        for k in range(n):
+            wt = float(w[d + R, k])
+            if wt == 0.0:
+                continue
+            for c, src in enumerate(sources):
+                out[c] += dr.select(inside, dr.gather(mi.Float, src, base + k, inside) * wt, 0.0)
+    return out
+
+
+def _edge_weight_sum(q, size, w, R):
+    """Sum of the axis weights of the pixels q - R .. q + R inside [0, size)."""
+    total = dr.zeros(mi.Float, dr.width(q))
+    for d in range(-R, R + 1):
+        total += dr.select((q + d >= 0) & (q + d < size), float(w[d + R].sum()), 0.0)
+    return total
