@@ -44,3 +44,31 @@ def test_filter_weights_are_mitsubas():
     assert w.shape == (5, 2)
     # the sample at 0.25 of the pixel to the left is 1.25 from this centre... seen as offset -1.25
     assert abs(w[1, 0] - float(g.eval(mi.Float(-1.25))[0])) < 1e-7
+
+
+@pytest.mark.parametrize("rfilter", ["tent", "gaussian"])
+def test_one_sample_per_pixel_is_filtered_over_the_neighbours(rfilter):
+    """At 1 spp each pixel's colour is the filter's weighted mean of the
+    neighbouring pixel centres' colours, with Mitsuba's own filter weights
+    (a numpy sum over the box-film frame here); the AOVs are the pixel
+    centres' own, unfiltered."""
+    box = raster.render(_scene("box", 1))
+    ours = raster.render(_scene(rfilter, 1))
+    f = mi.load_dict({"type": rfilter})
+    R = int(np.ceil(f.radius() - 0.5))
+    w = np.array(f.eval(mi.Float(np.arange(-R, R + 1).astype(np.float32))), np.float64)
+    c = np.asarray(box.color, np.float64)
+    H, W, _ = c.shape
+    acc, wsum = np.zeros_like(c), np.zeros((H, W, 1))
+    for dy in range(-R, R + 1):
+        for dx in range(-R, R + 1):
+            ys, xs = np.arange(H) + dy, np.arange(W) + dx
+            oky, okx = (ys >= 0) & (ys < H), (xs >= 0) & (xs < W)
+            m = (oky[:, None] & okx[None, :])[..., None]
+            shifted = c[np.clip(ys, 0, H - 1)][:, np.clip(xs, 0, W - 1)]
+            acc += np.where(m, w[dy + R] * w[dx + R] * shifted, 0.0)
+            wsum += np.where(m, w[dy + R] * w[dx + R], 0.0)
+    ref = acc / wsum
+    assert np.abs(np.asarray(ours.color) - ref).max() <= 1e-5 * max(1.0, np.abs(ref).max())
+    for k in ("depth", "normal", "uv", "shape_index"):
+        assert np.array_equal(np.asarray(getattr(ours, k)), np.asarray(getattr(box, k))), k
