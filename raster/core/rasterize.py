@@ -451,15 +451,15 @@ def clear_depth(target: Target) -> mi.UInt64:
 
 def buffer_reduce_mode(op: dr.ReduceOp) -> dr.ReduceMode:
     """How to compile a scatter-reduction of fragments into a per-sample buffer
-    (few fragments per sample: little contention).  Measured on the LLVM
-    backend (512^2 and 1024^2 buffers, 90k to 1.1M fragments): atomic adds
-    beat Dr.Jit's default (a per-thread copy of the buffer, reduced
-    afterwards) at 1 and 2 threads; an atomic min (a compare-and-swap loop)
-    loses to it on one thread and wins on several, where the copies cost
-    more than the contention saved."""
-    if op == dr.ReduceOp.Add or dr.thread_count() > 1:
-        return dr.ReduceMode.Direct
-    return dr.ReduceMode.Auto
+    (few fragments per sample: little contention): atomics
+    (``ReduceMode.Direct``) on any thread count. Measured on the LLVM backend
+    against Dr.Jit's default (a copy of the buffer per thread, reduced
+    afterwards): atomic adds win at 1 and 2 threads (512^2 and 1024^2
+    buffers, 90k to 1.1M fragments), and so does the atomic min now that the
+    fragment streams are fused into their scatter (the 1024^2 shadow-map pass
+    of 2k triangles on one thread: 2.7-2.9 ms against 4.1-4.4 ms), as
+    :func:`scatter_min` found for the depth pass."""
+    return dr.ReduceMode.Direct
 
 
 def depth_keys(frags: Fragments) -> mi.UInt64:
