@@ -26,11 +26,8 @@ import numpy as np
 from mitsuba_plugins import ReliefError
 
 from . import textures
+from .common import T
 
-def T() -> "mi.ScalarTransform4f":
-    """An identity transform of the active variant (looked up at call time, so
-    the module imports before a variant is set)."""
-    return mi.ScalarTransform4f()
 
 PARAM = "plane.bsdf.nested_texture.data"   # mi.traverse key of the height map
 LIGHT_SETS = ("white", "rgb")

@@ -4,6 +4,12 @@ from __future__ import annotations
 import mitsuba as mi
 
 
+def T() -> "mi.ScalarTransform4f":
+    """An identity transform of the active variant (looked up at call time, so
+    the builders import before a variant is set)."""
+    return mi.ScalarTransform4f()
+
+
 def camera(origin=(0, 1.5, 4.5), target=(0, 0.4, 0), up=(0, 1, 0), fov=40.0, res=(256, 192), spp=16):
     return {
         "type": "perspective", "fov": fov,

@@ -18,12 +18,7 @@ from mitsuba_plugins import maps
 from mitsuba_plugins.envmap_convert import faces_to_cross, latlong_to_cube
 
 from . import textures
-from .common import camera
-
-def T() -> "mi.ScalarTransform4f":
-    """An identity transform of the active variant (looked up at call time, so
-    the module imports before a variant is set)."""
-    return mi.ScalarTransform4f()
+from .common import T, camera
 
 
 def _bitmap(arr, **kw):

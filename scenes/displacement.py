@@ -20,13 +20,8 @@ import numpy as np
 
 from mitsuba_plugins import maps
 
-from .common import camera, ground
+from .common import T, camera, ground
 from .textures import bumps
-
-def T() -> "mi.ScalarTransform4f":
-    """An identity transform of the active variant (looked up at call time, so
-    the module imports before a variant is set)."""
-    return mi.ScalarTransform4f()
 
 
 def grid_mesh(name: str, cells: int, to_world=None, bsdf=None) -> mi.Mesh:

@@ -449,17 +449,15 @@ def clear_depth(target: Target) -> mi.UInt64:
     return dr.full(mi.UInt64, EMPTY, target.size)
 
 
-def buffer_reduce_mode(op: dr.ReduceOp) -> dr.ReduceMode:
-    """How to compile a scatter-reduction of fragments into a per-sample buffer
-    (few fragments per sample: little contention): atomics
-    (``ReduceMode.Direct``) on any thread count. Measured on the LLVM backend
-    against Dr.Jit's default (a copy of the buffer per thread, reduced
-    afterwards): atomic adds win at 1 and 2 threads (512^2 and 1024^2
-    buffers, 90k to 1.1M fragments), and so does the atomic min now that the
-    fragment streams are fused into their scatter (the 1024^2 shadow-map pass
-    of 2k triangles on one thread: 2.7-2.9 ms against 4.1-4.4 ms), as
-    :func:`scatter_min` found for the depth pass."""
-    return dr.ReduceMode.Direct
+# How scatter-reductions of fragments into per-sample buffers are compiled
+# (few fragments per sample: little contention): atomics, on any thread count.
+# Measured on the LLVM backend against Dr.Jit's default (a copy of the buffer
+# per thread, reduced afterwards): atomic adds win at 1 and 2 threads (512^2
+# and 1024^2 buffers, 90k to 1.1M fragments), and so does the atomic min now
+# that the fragment streams are fused into their scatter (the depth pass; the
+# 1024^2 shadow-map pass of 2k triangles on one thread: 2.7-2.9 ms against
+# 4.1-4.4 ms).
+BUFFER_REDUCE = dr.ReduceMode.Direct
 
 
 def depth_keys(frags: Fragments) -> mi.UInt64:
@@ -507,7 +505,7 @@ def scatter_min(buffer, value, index, active=True):
     if not isinstance(value, list):
         value, index, active = [value], [index], [active]
     for v, i, a in zip(value, index, active):
-        dr.scatter_reduce(dr.ReduceOp.Min, buffer, v, i, a, mode=dr.ReduceMode.Direct)
+        dr.scatter_reduce(dr.ReduceOp.Min, buffer, v, i, a, mode=BUFFER_REDUCE)
     dr.eval(buffer)
 
 

@@ -233,7 +233,7 @@ def _render_view(data, v, keep, camera, res, back_faces, ortho=None):
         if back_faces:
             ok &= ~f.front
         dr.scatter_reduce(dr.ReduceOp.Min, zb, dr.reinterpret_array(mi.UInt32, f.depth), f.sample, ok,
-                          mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Min))
+                          mode=rasterize.BUFFER_REDUCE)
     return zb
 
 

@@ -308,8 +308,6 @@ def draw(frags, state: State, depth: mi.UInt64, stencil: mi.UInt32, *, need_pass
     return _parallel(frags, state, depth, stencil, kind)
 
 
-_ADD_MODE = rasterize.buffer_reduce_mode(dr.ReduceOp.Add)
-
 
 def _face_select(front, a, b):
     return dr.select(front, a, b)
@@ -345,7 +343,7 @@ def _parallel(frags, state: State, depth, stencil, kind):
                 return d
             dl = _face_select(frags.front, delta(state.front, ops_front), delta(state.back, ops_back))
             count = dr.zeros(mi.UInt32, dr.width(stencil))
-            dr.scatter_reduce(dr.ReduceOp.Add, count, dl, frags.sample, dl != 0, mode=_ADD_MODE)
+            dr.scatter_reduce(dr.ReduceOp.Add, count, dl, frags.sample, dl != 0, mode=rasterize.BUFFER_REDUCE)
             if kind == "add":
                 wm = next(f.write_mask for f in (state.front, state.back) if _modifies(f, state)) & maxv
                 stencil = (stencil & _u32(~wm & maxv)) | ((stencil + count) & _u32(wm))
@@ -353,7 +351,8 @@ def _parallel(frags, state: State, depth, stencil, kind):
                 wm_front, wm_back = state.front.write_mask & maxv, state.back.write_mask & maxv
                 # invert toggles each write-masked bit once per fragment: parity per facing
                 cf = dr.zeros(mi.UInt32, dr.width(stencil))
-                dr.scatter_reduce(dr.ReduceOp.Add, cf, dl, frags.sample, (dl != 0) & frags.front, mode=_ADD_MODE)
+                dr.scatter_reduce(dr.ReduceOp.Add, cf, dl, frags.sample, (dl != 0) & frags.front,
+                                  mode=rasterize.BUFFER_REDUCE)
                 cb = count - cf
                 stencil = stencil ^ (dr.select((cf & 1) == 1, _u32(wm_front), 0) ^
                                      dr.select((cb & 1) == 1, _u32(wm_back), 0))
@@ -366,7 +365,7 @@ def _parallel(frags, state: State, depth, stencil, kind):
                 return h
             h = _face_select(frags.front, hit(state.front, ops_front), hit(state.back, ops_back))
             count = dr.zeros(mi.UInt32, dr.width(stencil))
-            dr.scatter_reduce(dr.ReduceOp.Add, count, mi.UInt32(1), frags.sample, h, mode=_ADD_MODE)
+            dr.scatter_reduce(dr.ReduceOp.Add, count, mi.UInt32(1), frags.sample, h, mode=rasterize.BUFFER_REDUCE)
             mod = next(f for f in (state.front, state.back) if _modifies(f, state))
             if kind == "sat":
                 op = next(iter(_possible_ops(mod) - {"keep"}))
@@ -385,7 +384,7 @@ def _parallel(frags, state: State, depth, stencil, kind):
         key = rasterize.depth_keys(frags)
         # (lequal: of equal depths GL keeps the last; the key keeps the lowest id)
         dr.scatter_reduce(dr.ReduceOp.Min, out, key, frags.sample, spass,
-                          mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Min))
+                          mode=rasterize.BUFFER_REDUCE)
         depth = out
         passed = None
     dr.eval(stencil, depth)

@@ -156,7 +156,7 @@ def _passing_count(frags, vol, zbuf, size, N, front, back):
         passing = ok & (f.depth < rasterize.depth_of(zbuf, f.sample))
         slot = f.sample if N == 1 else f.sample + dr.gather(mi.UInt32, vol.light, f.tri) * size
         dr.scatter_reduce(dr.ReduceOp.Add, count, dr.select(f.front, d_front, d_back), slot, passing,
-                          mode=rasterize.buffer_reduce_mode(dr.ReduceOp.Add))
+                          mode=rasterize.BUFFER_REDUCE)
     return count
 
 
