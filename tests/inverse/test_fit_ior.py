@@ -53,14 +53,14 @@ def test_default_fit_recovers_eta_on_generated_scenes(case, tmp_path):
     scene, target, truth, init = _generated(seed, backdrop, shape, tmp_path)
     r = inverse.fit_ior(scene, target, ETA_KEY, init=init)
     # A smooth environment seen through a sphere near eta 1.8-1.9 (a ball lens
-    # focusing near its back) changes little with eta: the basin is flat and the
-    # fit's own noise moved the minimum by up to 1.1e-2 at 48² (README); the
-    # goal of 5e-3 holds for the other backdrops only.
+    # focusing near its back) has a flat basin; with the scan at four times the
+    # sampler's count 30 seeds (22 of them at eta 1.73-1.87) ended within
+    # 2.5e-3, so it is held to the goal of 5e-3 like the others (README).
     # Behind lettering seen through an analytic sphere at true eta 1.30-1.36,
     # 2 of 40 seeds missed 5e-3 (9.7e-3: the 256-spp target's own noise, and
     # 6.4e-3; with the scene's own spp for the scan 9 of 20, up to 2.1e-2): the
     # issue's goal is not met there (README); the test asks for what holds.
-    tol = {"envmap": 1.2e-2, "lettering": 1.5e-2}.get(backdrop, 5e-3)
+    tol = {"lettering": 1.5e-2}.get(backdrop, 5e-3)
     assert abs(r.value - truth) <= tol, (seed, truth, init, r.value, r.status, r.message)
     assert r.renders <= 20 and r.status in ("converged", "budget"), (seed, r.renders, r.status)
     assert r.final_image.shape == target.shape
