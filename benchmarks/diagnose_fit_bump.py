@@ -151,10 +151,10 @@ def levenberg_marquardt(problem, x, iterations, on_step):
             step = -spl.spsolve(A + lam * sp.diags(d), g)
             r2 = problem.residuals(x + step, seed)
             if float(r2 @ r2) < f:
-                x, lam = x + step, max(lam / 3.0, 1e-6)
+                x, f, lam = x + step, float(r2 @ r2), max(lam / 3.0, 1e-6)
                 break
             lam *= 4.0
-        on_step(it, float(r2 @ r2) / len(r2), x)
+        on_step(it, f / len(r), x)      # the loss of the iterate kept
     return x
 
 
