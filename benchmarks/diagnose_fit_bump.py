@@ -14,7 +14,7 @@ Jacobian d image / d texels comes from Mitsuba's forward-mode derivative
 (``integrator.render_forward``) by graph colouring (Curtis, Powell & Reid
 1974): texels ``STRIDE`` apart in both directions are perturbed together, and a
 pixel's derivative is credited to the texel of that colour nearest to where
-its centre ray hits the plane (``scene.ray_intersect``); a bilinear lookup
+its centre ray hits the plane (``inverse.bump_search.PixelFootprints``, a Mitsuba ray cast); a bilinear lookup
 reaches two texels either way, so STRIDE = 5 keeps the colours apart for pixels
 up to about two texels wide.  ``STRIDE²`` forward renders per channel and view
 instead of one per texel.
@@ -46,18 +46,15 @@ def _case(kind, seed, diffuse=False):
     return mi.load_dict(start, optimize=False), truth.astype(np.float64), targets, bf.param_of(kind)
 
 
-def _texel_under_pixel_centres(scene, sensor):
+def _texel_under_pixel_centres(scene, sensor, param, params):
     """Flat index (row v, column u) of the texel each pixel centre's primary ray
-    hits, -1 where it misses."""
-    import mitsuba as mi
-    yy, xx = np.mgrid[0:RES, 0:RES]
-    pos = mi.Point2f(((xx + 0.5) / RES).ravel(), ((yy + 0.5) / RES).ravel())
-    ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
-    si = scene.ray_intersect(ray)
-    u, v = (np.array(c) for c in si.uv)
+    hits on the plane (the bump search's footprints), -1 elsewhere."""
+    from inverse.bump_search import PixelFootprints
+    hits = PixelFootprints(scene, sensor, param, params)
+    u, v = (np.array(c) for c in hits.si.uv)
     tu = np.clip(np.floor(u * HRES), 0, HRES - 1).astype(int)
     tv = np.clip(np.floor(v * HRES), 0, HRES - 1).astype(int)
-    return np.where(np.array(si.is_valid()), tv * HRES + tu, -1)
+    return np.where(np.array(hits.hit), tv * HRES + tu, -1)
 
 
 class Problem:
@@ -72,7 +69,8 @@ class Problem:
         self.targets = targets
         self.base = np.array(self.params[param], np.float64)
         self.chans = [0] if kind == "height" else [0, 1] if kind == "tilt" else [0, 1, 2]
-        self.owner = [_texel_under_pixel_centres(scene, scene.sensors()[k]) for k in self.views]
+        self.owner = [_texel_under_pixel_centres(scene, scene.sensors()[k], param, self.params)
+                      for k in self.views]
 
     def texture(self, x):
         h = self.base.copy()
