@@ -277,12 +277,52 @@ def generated(seed, kind="height", res=64, height_res=32, spp=16, views=None, li
         else:
             p = _orbit(az, el, 5.0)
             d[f"light{k}"] = {"type": "rectangle",
-                              "to_world": T().look_at(origin=p, target=[0, 0, 0], up=[0, 1, 0]).scale(0.4),
+                              "to_world": T().look_at(origin=p, target=[0, 0, 0], up=[0, 1, 0]).scale(AREA_HALF),
                               "emitter": {"type": "area",
                                           "radiance": {"type": "rgb", "value": [float(v) for v in 40.0 * c]}}}
     az0 = rng.uniform(0, 360)
     azimuths = az0 + 360.0 * np.arange(views) / views + rng.uniform(-20, 20, views)
+    eyes = []
     for i, az in enumerate(azimuths):
-        d[f"view{i}"] = _view(az, rng.uniform(40, 70), distance, fov, res, spp, i)
+        el = rng.uniform(40, 70)
+        eyes.append(_orbit(az, el, distance))
+        d[f"view{i}"] = _view(az, el, distance, fov, res, spp, i)
+    eyes.append(_orbit(az0 + 180.0 / views, 45.0, distance))
     d["held_out"] = _view(az0 + 180.0 / views, 45.0, distance, fov, res, spp, views)
+    _unblock_views(d, eyes, np.random.default_rng([seed, 1]))
     return d, truth
+
+
+AREA_HALF = 0.4                               # the area lights' half-size
+
+
+def _blocks_view(centre, eye) -> bool:
+    """Whether an area light at ``centre`` (facing the origin) lies across a
+    line of sight from ``eye`` to the plane (its bounding disc; 5x5 points
+    of the plane)."""
+    c = np.asarray(centre, np.float64)
+    n = -c / np.linalg.norm(c)
+    e = np.asarray(eye, np.float64)
+    g = np.linspace(-PLANE_HALF, PLANE_HALF, 5)
+    for x in g:
+        for z in g:
+            q = np.array([x, 0.0, z])
+            denom = np.dot(q - e, n)
+            if abs(denom) < 1e-12:
+                continue
+            t = np.dot(c - e, n) / denom
+            if 0.0 < t < 1.0 and np.linalg.norm(e + t * (q - e) - c) <= AREA_HALF * math.sqrt(2.0) * 1.05:
+                return True
+    return False
+
+
+def _unblock_views(d, eyes, rng):
+    """Move an area light that hides part of the plane from a view to
+    another random direction (a light between a camera and the plane made a
+    training view see nothing but the light's back).  Scenes without such a
+    light are left exactly as drawn."""
+    for key in [k for k in d if k.startswith("light") and d[k]["type"] == "rectangle"]:
+        p = np.array(d[key]["to_world"].matrix)[:3, 3]
+        while any(_blocks_view(p, e) for e in eyes):
+            p = _orbit(rng.uniform(0, 360), rng.uniform(30, 70), 5.0)
+            d[key]["to_world"] = T().look_at(origin=p, target=[0, 0, 0], up=[0, 1, 0]).scale(AREA_HALF)
