@@ -76,7 +76,7 @@ def poisson_heights(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
     return sfft.idctn(c, norm="ortho")
 
 
-def map_kind(scene, param: str, tex_shape) -> str:
+def map_kind(scene, param: str, tex_shape, who="fit_bump: init='search'") -> str:
     """``height``, ``tilt`` or ``normal``: what the texture at ``param`` encodes
     (from the BSDF that reads it)."""
     bsdf = _owner_bsdf(scene, param)
@@ -87,7 +87,7 @@ def map_kind(scene, param: str, tex_shape) -> str:
         return "normal"
     if "mode = tilt" in name:
         return "tilt"
-    raise ReliefError(f"fit_bump: init='search': cannot tell what the texture {param!r} encodes "
+    raise ReliefError(f"{who}: cannot tell what the texture {param!r} encodes "
                       "(expected relief_bumpmap's height or tilt map or relief_normalmap's normal map)")
 
 
@@ -96,7 +96,7 @@ def _owner_shape(scene, param: str):
     for sh in scene.shapes():
         if sh.id() == sid:
             return sh
-    raise ReliefError(f"fit_bump: init='search': no shape with id {sid!r} (the first part of {param!r})")
+    raise ReliefError(f"fit_bump: no shape with id {sid!r} (the first part of {param!r})")
 
 
 def _owner_bsdf(scene, param):
@@ -109,7 +109,7 @@ def _texture(scene, param):
         tex = getattr(bsdf, attr, None)
         if tex is not None:
             return tex
-    raise ReliefError(f"fit_bump: init='search': the BSDF reading {param!r} exposes no texture "
+    raise ReliefError(f"fit_bump: the BSDF reading {param!r} exposes no texture "
                       "(supported: relief_bumpmap, relief_normalmap)")
 
 

@@ -31,13 +31,19 @@ start: 21.3 dB); plain Adam on the texels (levels=1, precondition=0, lr
 48.3 dB; the raster backend: 48.6 dB in 0.6x the time per iteration.
 
 On scenes nobody designed for it (``scenes.bump_fit.generated``: glossy
-``roughplastic`` under point lights, views with background around the plane)
-these three do not suffice: from a flat start the fit settles 10-15 dB below
-the true map's held-out PSNR; with the specular lobe off the gap is 6 dB,
-started near the truth it stays within 4 dB (measurements in the README).
+``roughplastic`` under point and area lights, views with background around
+the plane) these do not suffice: on 18 such scenes the held-out view ends
+0.35-23 dB below the true map's (mean 9.1 dB; 4 within 1.5 dB), worst under a
+single light, where the diffuse shading fixes only the slope along the
+light and the glossy highlights' non-convex loss must supply the rest
+(measurements in the README).
 ``init="search"`` starts from a global per-texel lookup of constant slopes
 (:mod:`inverse.bump_search`): better than flat as a start, not after the
 refinement (README), so it is off by default.
+
+A tilt or normal map is fitted as the gradient of a height field by default
+(``integrable``; :mod:`inverse.integrable_map`): on 12 generated tilt and
+normal scenes the held-out gap fell on every one (mean 12.1 -> 9.9 dB).
 
 The loss is the mean over the sensors of each image's mean squared error
 (non-finite pixels of a render are left out, so a NaN of a BSDF cannot derail
@@ -339,6 +345,14 @@ class Objective:
         for k, s in enumerate(self.sensors):
             self.renders += 1
             tgt = self.targets[k]
+            if grad and k:
+                # Dr.Jit 1.5 pads 3-channel texture data to 4 channels once per
+                # update; the previous view's backward pass cleared that copy's
+                # edges to ``ht``, so without a fresh update every view after the
+                # first added nothing to the gradient of a tilt or normal map
+                # (measured: the 3-view gradient was the first view's over 3)
+                self.params[self.param] = ht
+                self.params.update()
             if self.backend == "raster":
                 from raster.render import render
                 img = render(self.data[s], spp=self.raster_spp, shading="bsdf").color
@@ -383,8 +397,8 @@ def _trend(history, last_stage: int) -> str:
 
 def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, levels=3,
              precondition=None, sensors=None, spp=0, seed=0, init=None, backend="mitsuba",
-             raster_spp=4, checkpoint=None, checkpoint_every=0, resume=False, progress=False,
-             on_step=None) -> FitResult:
+             raster_spp=4, integrable=None, checkpoint=None, checkpoint_every=0, resume=False,
+             progress=False, on_step=None) -> FitResult:
     """Fit the texture data at ``param`` so that the renders of the sensors
     match ``targets``.
 
@@ -413,6 +427,10 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
     ``backend``           ``"mitsuba"`` (``mi.render`` with the scene's integrator) or ``"raster"``
                           (``raster.render``, shading ``bsdf``: noise-free direct light, no shadows)
     ``raster_spp``        samples per pixel of the raster backend, a square (default 4)
+    ``integrable``        None (default): a tilt or normal map is fitted as the gradient of a height
+                          field (:mod:`inverse.integrable_map`: one unknown per texel, no curl), any
+                          other texture texel by texel; True: require a tilt or normal map; False:
+                          fit a tilt or normal map's texels freely (a map no surface has)
     ``checkpoint``        .npz path, written every ``checkpoint_every`` iterations and at the end
     ``resume``            continue from ``checkpoint`` (the same fit, checked by a fingerprint) to
                           the result of an uninterrupted run
@@ -452,13 +470,18 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
         init = None     # resumed: the checkpoint holds the latent (and the fingerprint the choice)
     if init is None or isinstance(init, str):
         init = np.array(params[param], dtype=np.float32).reshape(tex_shape)
+    surface = None
+    if integrable is None or integrable:
+        from .integrable_map import integrable_surface
+        surface = integrable_surface(scene, param, params, tex_shape, sensors, init, required=bool(integrable))
     lam_full = R / 4.0 if precondition is None else float(precondition)
     shapes = level_shapes(H, W, levels)
     plan = stage_plan(iterations, len(shapes))
     settings = {"param": param, "iterations": iterations, "lr": lr, "smoothness": smoothness,
                 "levels": levels, "precondition": lam_full, "sensors": sensors, "spp": spp,
                 "seed": int(seed), "backend": backend,
-                "raster_spp": raster_spp if backend == "raster" else None}
+                "raster_spp": raster_spp if backend == "raster" else None,
+                "integrable": surface is not None}
     # a searched start is a function of the targets and settings: fingerprint the choice
     fp = _fingerprint(targets, np.zeros(0, np.float32) if searched else init,
                       {**settings, "init": "search"} if searched else settings)
@@ -488,7 +511,8 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
         opt["z"] = mi.TensorXf(np.asarray(saved["z"], np.float32))
         restore_adam_state(opt, "z", saved)
     else:
-        opt["z"] = mi.TensorXf(level.latent_of(level.project(init)).astype(np.float32))
+        start_map = init if surface is None else surface.heights_of(init)
+        opt["z"] = mi.TensorXf(level.latent_of(level.project(start_map)).astype(np.float32))
 
     def checkpoint_state():
         state = {"fingerprint": fp, "step": step, "stage": stage, "history": history,
@@ -515,13 +539,16 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
                 opt = mi.ad.Adam(lr=lr)
                 opt["z"] = mi.TensorXf(level.latent_of(coarse).astype(np.float32))
 
-            h = level.forward(np.array(opt["z"])).astype(np.float32)
+            u = level.forward(np.array(opt["z"]))
+            h = (u if surface is None else surface.forward(u)).astype(np.float32)
             loss, g, images = objective.evaluate(h, step)
             reg = 0.0
             if smoothness:
                 reg_value, reg_grad = smoothness_term(h.astype(np.float64))
                 reg = smoothness * reg_value
                 g += smoothness * reg_grad
+            if surface is not None:
+                g = surface.adjoint(u, g)
             dr.set_grad(opt["z"], mi.TensorXf(level.adjoint(g).astype(np.float32)))
             opt.step()
             last_images = images
@@ -541,7 +568,8 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
         if bar is not None:
             bar.close()
 
-    value = level.forward(np.array(opt["z"])).astype(np.float32)
+    value = level.forward(np.array(opt["z"]))
+    value = (value if surface is None else surface.forward(value)).astype(np.float32)
     params[param] = mi.TensorXf(value)
     params.update()
     if checkpoint_every or resume:

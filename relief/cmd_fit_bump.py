@@ -4,7 +4,7 @@ one target image per sensor.
     relief fit bump SCENE.xml --target v0.exr --target v1.exr --param KEY
                     [--iterations N] [--lr 0.03] [--smoothness 0] [--levels 3]
                     [--precondition L] [--sensors 0,1] [--backend mitsuba|raster]
-                    [--checkpoint-every N] [--resume] [-o out/fit_bump]
+                    [--free-texels] [--checkpoint-every N] [--resume] [-o out/fit_bump]
 
 Writes, into the output folder: ``texture.exr`` (the fitted texture data, rows
 as Mitsuba's bitmap stores them, so it loads back as the same texture),
@@ -38,6 +38,9 @@ def add_bump_parser(kinds):
     p.add_argument("--backend", choices=("mitsuba", "raster"), default="mitsuba",
                    help="mitsuba (the scene's integrator, default) or raster (noise-free direct light)")
     p.add_argument("--raster-spp", type=int, default=4, help="samples per pixel of the raster backend (a square)")
+    p.add_argument("--free-texels", action="store_true",
+                   help="fit a tilt or normal map's slopes texel by texel (default: as the gradient of a height "
+                        "field, the integrability constraint)")
     p.set_defaults(func=run_bump)
 
 
@@ -62,6 +65,7 @@ def run_bump(args):
                               smoothness=args.smoothness, levels=args.levels,
                               precondition=args.precondition, sensors=sensors, spp=args.spp,
                               seed=args.seed, backend=args.backend, raster_spp=args.raster_spp,
+                              integrable=False if args.free_texels else None,
                               checkpoint=checkpoint_path(args), checkpoint_every=args.checkpoint_every,
                               resume=args.resume, progress=True)
     os.makedirs(args.outdir, exist_ok=True)
@@ -76,7 +80,8 @@ def run_bump(args):
     summary = {"param": args.param, "targets": args.target, "sensors": sensors, "texture": tex,
                "shape": list(result.value.shape), "iterations": iterations, "lr": args.lr,
                "smoothness": args.smoothness, "levels": args.levels, "precondition": args.precondition,
-               "backend": args.backend, "renders": result.renders, "seconds": result.seconds,
+               "backend": args.backend, "integrable": not args.free_texels,
+               "renders": result.renders, "seconds": result.seconds,
                "method": result.method, "status": result.status, "message": result.message,
                "history": result.history}
     path = os.path.join(args.outdir, "results.json")

@@ -93,6 +93,31 @@ def test_gradient_matches_central_differences(targets, backend):
         assert abs(g[idx] - fd) <= 0.02 * abs(fd), (idx, g[idx], fd)   # measured: 0.02 %
 
 
+@pytest.mark.parametrize("kind, backend", [("tilt", "mitsuba"), ("normal", "mitsuba"), ("tilt", "raster")])
+def test_gradient_of_every_view_reaches_three_channel_maps(kind, backend):
+    """The fit's gradient over all its views (one backward pass per view)
+    against central differences of the same loss, along a random direction:
+    Dr.Jit pads 3-channel texture data once per update, and a backward pass
+    cut that copy from the texels, so every view after the first added
+    nothing (the 3-view gradient was the first view's over 3)."""
+    seed = int(np.random.SeedSequence().entropy % 10_000)
+    rng = np.random.default_rng(seed)
+    truth_dict, truth = bf.generated(seed, kind, res=GEN_RES, height_res=GEN_HRES, views=3)
+    scene = mi.load_dict(truth_dict, optimize=False)
+    targets = [np.array(mi.render(scene, sensor=i, spp=16, seed=1000 + i)) for i in range(3)]
+    obj = Objective(scene, bf.param_of(kind), targets, [0, 1, 2], backend=backend, spp=16, same_seed=True)
+    x = 0.5 * (truth + bf.flat_texture(kind, GEN_HRES)).astype(np.float64)
+    d = rng.standard_normal(x.shape)
+    if kind == "tilt":
+        d[..., 2] = 0.0       # relief_bumpmap reads r and g only
+    _, g, _ = obj.evaluate(x.astype(np.float32), iteration=1)
+    eps = 1e-3
+    fd = (obj.evaluate((x + eps * d).astype(np.float32), 1, grad=False)[0]
+          - obj.evaluate((x - eps * d).astype(np.float32), 1, grad=False)[0]) / (2 * eps)
+    # without the fix these three failed (61-92 % off on one run)
+    assert abs(np.sum(g * d) - fd) <= 0.02 * abs(fd), (kind, backend, seed, np.sum(g * d), fd)
+
+
 def test_parametrisation_adjoint_and_smoothness_gradient():
     rng = np.random.default_rng(0)
     lvl = Level((5, 7), (16, 12), lam=3.0)
