@@ -133,6 +133,16 @@ class PixelFootprints:
         self.hit = si.is_valid() & (si.shape == mi.ShapePtr(shape))
         dr.eval(self.si, self.hit)
 
+    def tangent_lengths(self) -> tuple[float, float]:
+        """|dp/du|, |dp/dv| of the shape, the median over the hit pixels
+        ((1, 1) where none hit)."""
+        import drjit as dr
+        hit = np.array(self.hit)
+        if not hit.any():
+            return (1.0, 1.0)
+        return (float(np.median(np.array(dr.norm(self.si.dp_du))[hit])),
+                float(np.median(np.array(dr.norm(self.si.dp_dv))[hit])))
+
     def splat(self, values: np.ndarray) -> np.ndarray:
         """(H_tex, W_tex) sum over the hit pixels of ``values`` (H, W) times each
         texel's bilinear weight."""
@@ -195,12 +205,8 @@ def search_init(scene, param, targets, sensors, *, max_tilt=55.0, step=0.24, smo
     if kind != "normal" and prefix + ".scale" in params:
         scale = float(np.asarray(params[prefix + ".scale"]).ravel()[0])
     feet = [PixelFootprints(scene, scene.sensors()[s], param, params) for s in sensors]
-    dpdu = (1.0, 1.0)
-    if kind == "height":
-        # |dp_du|, |dp_dv| of the shape (median over the hit pixels)
-        si, hit = feet[0].si, np.array(feet[0].hit)
-        dpdu = (float(np.median(np.array(dr.norm(si.dp_du))[hit])),
-                float(np.median(np.array(dr.norm(si.dp_dv))[hit])))
+    # |dp_du|, |dp_dv| matter only for a height map's slopes
+    dpdu = feet[0].tangent_lengths() if kind == "height" else (1.0, 1.0)
     tgts = [np.asarray(t, np.float64) for t in targets]
     integrator = scene.integrator()
     renders = 0

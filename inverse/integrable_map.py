@@ -93,7 +93,6 @@ def integrable_surface(scene, param, params, tex_shape, sensors, init, required)
     map, which is a height field already, and, unless ``required``, for a
     texture that is neither): the tilt map's ``scale`` and the shape's
     |dp/du|, |dp/dv| (median over the first view's hits)."""
-    import drjit as dr
     from mitsuba_plugins import ReliefError
     from .bump_search import PixelFootprints, map_kind
     try:
@@ -108,10 +107,5 @@ def integrable_surface(scene, param, params, tex_shape, sensors, init, required)
     scale = 1.0
     if kind == "tilt" and prefix + ".scale" in params:
         scale = float(np.asarray(params[prefix + ".scale"]).ravel()[0])
-    feet = PixelFootprints(scene, scene.sensors()[sensors[0]], param, params)
-    hit = np.array(feet.hit)
-    dpdu = (1.0, 1.0)
-    if hit.any():
-        dpdu = (float(np.median(np.array(dr.norm(feet.si.dp_du))[hit])),
-                float(np.median(np.array(dr.norm(feet.si.dp_dv))[hit])))
+    dpdu = PixelFootprints(scene, scene.sensors()[sensors[0]], param, params).tangent_lengths()
     return IntegrableMap(kind, tex_shape, scale, dpdu, base=init)
