@@ -21,9 +21,11 @@ def _builtin_bumpmap(d, heights):
 
 @pytest.mark.parametrize("kind", ["tilt", "normal"])
 def test_map_of_heights_shades_like_the_builtin_bumpmap(kind):
-    """Random smooth heights (slopes up to 30°, no ripple): measured 51.3-51.4
-    dB on seed 7 (the central differences against the bilinear lookup's
-    gradient); with the slopes' sign flipped on one axis 34 dB."""
+    """Random smooth heights (slopes up to 30°, no ripple). Measured against
+    relief_bumpmap's height mode on one field: 51.3-51.4 dB (central
+    differences against the bilinear lookup's gradient), the generated
+    scenes' own tilt and normal maps the same; with the slopes' sign flipped
+    on one axis 34 dB."""
     seed = int(np.random.SeedSequence().entropy % 10_000)
     h = bf.bumps_and_ripple(32, 30, seed, ripple=0.0)
     ref_dict, _ = bf.generated(seed, "height", res=64, height_res=32, texture=h[..., None])
