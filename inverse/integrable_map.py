@@ -8,8 +8,8 @@ A tilt map (``relief_bumpmap`` ``mode="tilt"``) or a normal map
 height, which leaves half the unknowns and rules out the fields that no
 surface has (a non-zero curl).  Here the heights D are the height map that
 shades the same (``relief_bumpmap`` height mode, ``scale`` 1, on the same
-shape: measured 51 dB against Mitsuba's ``bumpmap`` on a smooth field, where
-the generated scenes' own tilt and normal maps score the same), its slopes
+shape: 61-81 dB against Mitsuba's ``bumpmap`` on 44 smooth 128² fields away
+from the map's border, tests/inverse/test_integrable_map.py), its slopes
 taken by central differences (``np.gradient``'s, one-sided at the edges) over
 |dp/du|, |dp/dv|.
 

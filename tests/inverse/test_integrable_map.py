@@ -21,19 +21,59 @@ def _builtin_bumpmap(d, heights):
 
 @pytest.mark.parametrize("kind", ["tilt", "normal"])
 def test_map_of_heights_shades_like_the_builtin_bumpmap(kind):
-    """Random smooth heights (slopes up to 30°, no ripple). Measured against
-    relief_bumpmap's height mode on one field: 51.3-51.4 dB (central
-    differences against the bilinear lookup's gradient), the generated
-    scenes' own tilt and normal maps the same; with the slopes' sign flipped
-    on one axis 34 dB."""
+    """Random smooth heights (slopes up to 30°, no ripple) on a 128² map,
+    compared where the pixel sees the plane at least two texels inside the
+    map's border (Mitsuba's clamped bilinear lookup is flat in the outer half
+    texel, where no central difference can follow it).  The two differ by the
+    gradient of a bilinear lookup against interpolated central differences,
+    which shrinks with the texel (32²: 39-51 dB on four fields, 128²: 62-72
+    on the same).  Measured on 44 random fields at 128²: 60.8-81.2 dB; with
+    |dp/du| 10 % off 39-55 dB, with one axis's sign flipped 18-33 dB."""
     seed = int(np.random.SeedSequence().entropy % 10_000)
-    h = bf.bumps_and_ripple(32, 30, seed, ripple=0.0)
-    ref_dict, _ = bf.generated(seed, "height", res=64, height_res=32, texture=h[..., None])
-    ref = np.array(mi.render(mi.load_dict(_builtin_bumpmap(ref_dict, h[..., None])), sensor=0, spp=64, seed=3))
-    m = IntegrableMap(kind, (32, 32, 3), dpdu=(2 * bf.PLANE_HALF,) * 2)
-    d, _ = bf.generated(seed, kind, res=64, height_res=32, texture=m.forward(h[..., None]).astype(np.float32))
-    img = np.array(mi.render(mi.load_dict(d), sensor=0, spp=64, seed=3))
-    assert psnr(img, ref) >= 45.0, (kind, seed, psnr(img, ref))
+    res = 128
+    h = bf.bumps_and_ripple(res, 30, seed, ripple=0.0)
+    ref_dict, _ = bf.generated(seed, "height", res=64, height_res=res, texture=h[..., None])
+    ref = _render_light_by_light(_builtin_bumpmap(ref_dict, h[..., None]))
+    m = IntegrableMap(kind, (res, res, 3), dpdu=(2 * bf.PLANE_HALF,) * 2)
+    d, _ = bf.generated(seed, kind, res=64, height_res=res, texture=m.forward(h[..., None]).astype(np.float32))
+    img = _render_light_by_light(d)
+    inside = _inside_the_map(ref_dict, margin=2.0 / res)
+    assert inside.sum() > 200, (seed, inside.sum())
+    score = psnr(img[inside], ref[inside], peak=ref.max())
+    assert score >= 56.0, (kind, seed, score)
+
+
+def _render_light_by_light(d):
+    """The sum of one render per light, each at the same seed.  The two
+    scenes are compared at the same random numbers, and Mitsuba 3.9.1 puts
+    three or more area lights in scene.emitters() in an order that changes
+    from one load to the next (docs/field-notes.md), which would change which
+    light each sample picks: 31 dB between two loads of one scene."""
+    lights = [k for k in d if k.startswith("light")]
+    total = 0.0
+    for k in lights:
+        one = {key: v for key, v in d.items() if key == k or key not in lights}
+        total = total + np.array(mi.render(mi.load_dict(one), sensor=0, spp=64, seed=3))
+    return total
+
+
+def _inside_the_map(d, margin):
+    """(H, W) mask of the pixels of sensor 0 whose four corners and centre
+    all hit the plane (a Mitsuba ray cast) at uv within ``margin`` of [0, 1]²
+    shrunk on every side."""
+    scene = mi.load_dict(d)
+    sensor = scene.sensors()[0]
+    W, H = sensor.film().crop_size()
+    y, x = np.mgrid[0:H, 0:W]
+    inside = np.ones((H, W), bool)
+    for ox, oy in [(0.5, 0.5), (0, 0), (1, 0), (0, 1), (1, 1)]:
+        pos = mi.Point2f(((x + ox) / W).ravel().astype(np.float32), ((y + oy) / H).ravel().astype(np.float32))
+        ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
+        si = scene.ray_intersect(ray)
+        uv = np.array(si.uv).T.reshape(H, W, 2)
+        plane = np.array(si.shape == scene.shapes_dr()[[s.id() for s in scene.shapes()].index("plane")]).reshape(H, W)
+        inside &= plane & np.all((uv >= margin) & (uv <= 1 - margin), -1)
+    return inside
 
 
 @pytest.mark.parametrize("kind", ["tilt", "normal"])
