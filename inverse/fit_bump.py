@@ -4,12 +4,16 @@ several sensors.
 The texels are not optimised directly. A height map is seen through its
 derivatives only, and on a few views the high frequencies are poorly
 constrained, so plain Adam on the texels stalls (measured: 21 dB on a view
-held out of the fit, where 40 dB were possible). Three things fix it:
+held out of the fit, where 40 dB were possible). What helps:
 
-* **coarse to fine**: the fit starts on a map ``2^(levels-1)`` times coarser
-  and doubles the resolution (``levels`` stages, the iterations split evenly);
-  every stage is bilinearly upsampled to the texture's resolution before
-  rendering, so each stage solves for the frequencies the previous one left;
+* **coarse to fine** (``levels`` > 1, off by default): the fit starts on a map
+  ``2^(levels-1)`` times coarser and doubles the resolution (``levels``
+  stages, the iterations split evenly); every stage is bilinearly upsampled
+  to the texture's resolution before rendering.  It was the default (3) until
+  measured on generated scenes: started from the true map, the 3 levels end
+  where a flat start ends (the coarse stages cannot hold the map's detail and
+  leave for another basin), and one level with λ = R/8 lowered the mean
+  held-out gap on 18 generated scenes from 9.1 to 5.2 dB (README);
 * **Sobolev preconditioning** (Nicolet et al. 2021, "Large steps in inverse
   rendering of geometry", on the texel grid instead of a mesh): Adam moves a
   latent z with h = (I + λL)⁻¹ z, L the grid Laplacian with Neumann edges,
@@ -33,8 +37,8 @@ start: 21.3 dB); plain Adam on the texels (levels=1, precondition=0, lr
 On scenes nobody designed for it (``scenes.bump_fit.generated``: glossy
 ``roughplastic`` under point and area lights, views with background around
 the plane) these do not suffice: on 18 such scenes the held-out view ends
-0.35-23 dB below the true map's (mean 9.1 dB; 4 within 1.5 dB), worst under a
-single light, where the diffuse shading fixes only the slope along the
+0.45-20.6 dB below the true map's (mean 5.2 dB; 10 within 1.5 dB), worst under
+a single light, where the diffuse shading fixes only the slope along the
 light and the glossy highlights' non-convex loss must supply the rest
 (measurements in the README).
 ``init="search"`` starts from a global per-texel lookup of constant slopes
@@ -395,7 +399,7 @@ def _trend(history, last_stage: int) -> str:
     return f"; loss {change:+.1%} over the last {q} iterations"
 
 
-def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, levels=3,
+def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, levels=1,
              precondition=None, sensors=None, spp=0, seed=0, init=None, backend="mitsuba",
              raster_spp=4, integrable=None, checkpoint=None, checkpoint_every=0, resume=False,
              progress=False, on_step=None) -> FitResult:
@@ -412,10 +416,10 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
     ``iterations``        Adam steps in all (default 200), split evenly over the stages
     ``lr``                Adam's learning rate in texture units (default 0.03)
     ``smoothness``        weight of the mean squared neighbour difference of the texels (default 0)
-    ``levels``            coarse-to-fine stages, each halving the resolution (default 3:
-                          64² fits 16², 32², 64²); 1 fits the texels at full resolution
+    ``levels``            coarse-to-fine stages, each halving the resolution (default 1: the
+                          texels at full resolution; 3: a 64² map fits 16², 32², 64²)
     ``precondition``      λ of the Sobolev preconditioner (I + λL)⁻¹ at full resolution, coarser
-                          stages λ·r/R; None: R/4 (16 for a 64² map); 0 turns it off
+                          stages λ·r/R; None: R/8 (8 for a 64² map); 0 turns it off
     ``sensors``           indices of the sensors the targets belong to (default: all, in order);
                           leave a view out here to hold it out of the fit
     ``spp``               samples per pixel of each render (0: each sensor's sampler count when
@@ -474,7 +478,7 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
     if integrable is None or integrable:
         from .integrable_map import integrable_surface
         surface = integrable_surface(scene, param, params, tex_shape, sensors, init, required=bool(integrable))
-    lam_full = R / 4.0 if precondition is None else float(precondition)
+    lam_full = R / 8.0 if precondition is None else float(precondition)
     shapes = level_shapes(H, W, levels)
     plan = stage_plan(iterations, len(shapes))
     settings = {"param": param, "iterations": iterations, "lr": lr, "smoothness": smoothness,

@@ -2,7 +2,7 @@
 one target image per sensor.
 
     relief fit bump SCENE.xml --target v0.exr --target v1.exr --param KEY
-                    [--iterations N] [--lr 0.03] [--smoothness 0] [--levels 3]
+                    [--iterations N] [--lr 0.03] [--smoothness 0] [--levels 1]
                     [--precondition L] [--sensors 0,1] [--backend mitsuba|raster]
                     [--free-texels] [--checkpoint-every N] [--resume] [-o out/fit_bump]
 
@@ -30,9 +30,9 @@ def add_bump_parser(kinds):
     p.add_argument("--lr", type=float, default=0.03, help="Adam's learning rate in texture units (default 0.03)")
     p.add_argument("--smoothness", type=float, default=0.0,
                    help="weight of the squared texel-difference penalty (default 0)")
-    p.add_argument("--levels", type=int, default=3, help="coarse-to-fine stages, halving each (default 3)")
+    p.add_argument("--levels", type=int, default=1, help="coarse-to-fine stages, halving each (default 1)")
     p.add_argument("--precondition", type=float, default=None, metavar="LAMBDA",
-                   help="λ of the (I + λL)^-1 preconditioner at full resolution (default: map size / 4; 0: off)")
+                   help="λ of the (I + λL)^-1 preconditioner at full resolution (default: map size / 8; 0: off)")
     p.add_argument("--sensors", default=None, metavar="I,J,...",
                    help="sensor indices the targets belong to, in order (default: all sensors)")
     p.add_argument("--backend", choices=("mitsuba", "raster"), default="mitsuba",
