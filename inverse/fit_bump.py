@@ -501,6 +501,10 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
     t0 = time.perf_counter()
     elapsed = lambda: t_before + time.perf_counter() - t0  # noqa: E731
 
+    def texels_of(u):
+        # u: the level's map at full resolution (heights where ``surface`` is set)
+        return (u if surface is None else surface.forward(u)).astype(np.float32)
+
     def make_level(i):
         r = max(shapes[i])
         return Level(shapes[i], (H, W), lam_full * r / R)
@@ -544,7 +548,7 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
                 opt["z"] = mi.TensorXf(level.latent_of(coarse).astype(np.float32))
 
             u = level.forward(np.array(opt["z"]))
-            h = (u if surface is None else surface.forward(u)).astype(np.float32)
+            h = texels_of(u)
             loss, g, images = objective.evaluate(h, step)
             reg = 0.0
             if smoothness:
@@ -572,8 +576,7 @@ def fit_bump(scene, targets, param, *, iterations=200, lr=0.03, smoothness=0.0, 
         if bar is not None:
             bar.close()
 
-    value = level.forward(np.array(opt["z"]))
-    value = (value if surface is None else surface.forward(value)).astype(np.float32)
+    value = texels_of(level.forward(np.array(opt["z"])))
     params[param] = mi.TensorXf(value)
     params.update()
     if checkpoint_every or resume:

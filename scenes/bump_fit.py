@@ -287,8 +287,9 @@ def generated(seed, kind="height", res=64, height_res=32, spp=16, views=None, li
         el = rng.uniform(40, 70)
         eyes.append(_orbit(az, el, distance))
         d[f"view{i}"] = _view(az, el, distance, fov, res, spp, i)
-    eyes.append(_orbit(az0 + 180.0 / views, 45.0, distance))
-    d["held_out"] = _view(az0 + 180.0 / views, 45.0, distance, fov, res, spp, views)
+    held_az = az0 + 180.0 / views
+    eyes.append(_orbit(held_az, 45.0, distance))
+    d["held_out"] = _view(held_az, 45.0, distance, fov, res, spp, views)
     _unblock_views(d, eyes, np.random.default_rng([seed, 1]))
     return d, truth
 

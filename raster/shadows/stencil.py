@@ -308,7 +308,6 @@ def draw(frags, state: State, depth: mi.UInt64, stencil: mi.UInt32, *, need_pass
     return _parallel(frags, state, depth, stencil, kind)
 
 
-
 def _face_select(front, a, b):
     return dr.select(front, a, b)
 

@@ -65,14 +65,15 @@ def _inside_the_map(d, margin):
     sensor = scene.sensors()[0]
     W, H = sensor.film().crop_size()
     y, x = np.mgrid[0:H, 0:W]
+    plane = mi.ShapePtr([s for s in scene.shapes() if s.id() == "plane"][0])
     inside = np.ones((H, W), bool)
     for ox, oy in [(0.5, 0.5), (0, 0), (1, 0), (0, 1), (1, 1)]:
         pos = mi.Point2f(((x + ox) / W).ravel().astype(np.float32), ((y + oy) / H).ravel().astype(np.float32))
         ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
         si = scene.ray_intersect(ray)
         uv = np.array(si.uv).T.reshape(H, W, 2)
-        plane = np.array(si.shape == scene.shapes_dr()[[s.id() for s in scene.shapes()].index("plane")]).reshape(H, W)
-        inside &= plane & np.all((uv >= margin) & (uv <= 1 - margin), -1)
+        on_plane = np.array(si.shape == plane).reshape(H, W)
+        inside &= on_plane & np.all((uv >= margin) & (uv <= 1 - margin), -1)
     return inside
 
 
