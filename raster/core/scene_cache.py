@@ -104,24 +104,55 @@ def _geometry_state(scene):
     """(key, values) of the parameters of the scene's shapes (shape groups and
     instances included), not of their BSDFs' or emitters' parameters, and
     of which BSDF each shape has (``set_bsdf``: materials, two-sidedness)."""
-    params = mi.traverse(scene)
-    names = [k for k in params.keys() if isinstance(params.properties[k][2], mi.Shape)]
-    key, values = _state(params, names)
+    values = []
+    # the scene's own children that are shapes: its shapes and shape groups
+    scene.traverse(_Parameters(scene, "", values, {scene}, lambda obj: isinstance(obj, mi.Shape), own=False))
+    key, values = _state(values)
     bsdfs = [s.bsdf() for s in scene.shapes()]      # held: their ids stay theirs
     return key + tuple(id(b) for b in bsdfs), values + bsdfs
 
 
 def _sensor_state(sensor):
-    params = mi.traverse(sensor)
-    return _state(params, list(params.keys()))
+    values = []
+    _collect(sensor, "", values, set(), lambda obj: True)
+    return _state(values)
 
 
-def _state(params, names):
-    # held as copies: ``params[k]`` of a mesh's buffer refers to the shape's
-    # member, which the next assignment replaces, so holding it would not keep
-    # the old ids from being reused (a stale import with an old AD graph)
-    values = [_held(params[k]) for k in names]
-    return tuple((k, _ids(v)) for k, v in zip(names, values)), values
+class _Parameters(mi.TraversalCallback):
+    """The parameter values one node's ``traverse`` reports, and those of its
+    children that ``follow`` accepts (``mi.traverse`` of the whole scene
+    visits every BSDF, texture and emitter too: 0.5 ms a frame)."""
+
+    def __init__(self, node, prefix, out, seen, follow, own=True):
+        mi.TraversalCallback.__init__(self)
+        self.node, self.prefix, self.out, self.seen, self.follow = node, prefix, out, seen, follow
+        self.own = own      # False: only the children's values
+
+    def put(self, name, value, flags, cpptype=None):
+        if isinstance(value, mi.Object):
+            if self.follow(value):
+                _collect(value, f"{self.prefix}{name}.", self.out, self.seen, self.follow)
+            return
+        if not self.own:
+            return
+        if cpptype is not None:
+            value = mi.get_property(value, cpptype, self.node)
+        self.out.append((self.prefix + name, value))
+
+
+def _collect(node, prefix, out, seen, follow):
+    if node in seen:
+        return
+    seen.add(node)
+    node.traverse(_Parameters(node, prefix, out, seen, follow))
+
+
+def _state(named):
+    # held as copies: a mesh's buffer value refers to the shape's member,
+    # which the next assignment replaces, so holding it would not keep the
+    # old ids from being reused (a stale import with an old AD graph)
+    values = [_held(v) for _, v in named]
+    return tuple((k, _ids(v)) for (k, _), v in zip(named, values)), values
 
 
 def _held(value):

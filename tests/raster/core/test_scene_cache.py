@@ -135,6 +135,36 @@ def test_the_import_is_kept_and_refreshed_by_kind():
     assert _equal(_frame(FRAMES["map"], sc), _frame(FRAMES["map"], raster.load(sc)))
 
 
+def test_updates_inside_shape_groups_equal_a_fresh_import():
+    """A shape group's member and its instances are the scene's geometry too:
+    a member's vertex_positions and an instance's to_world, updated, give
+    the frame of a fresh import (the group is the scene's child, not the
+    instance's)."""
+    rng = np.random.default_rng(4)
+    P, F = _lumpy_ball(rng)
+    sc = scene({"group": {"type": "shapegroup", "lumpy": mesh("lumpy", P, F, bsdf=diffuse((0.6, 0.5, 0.4)))},
+                "a": {"type": "instance", "shapegroup": {"type": "ref", "id": "group"},
+                      "to_world": T().translate([-0.7, 0.0, 0.0])},
+                "b": {"type": "instance", "shapegroup": {"type": "ref", "id": "group"},
+                      "to_world": T().translate([0.5, 0.1, -0.4]).scale(0.8)},
+                "floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2),
+                          "bsdf": diffuse((0.7,) * 3)},
+                "light": point((1.0, 3.0, 2.0), 12.0)},
+               sensor(origin=(0.0, 1.2, 3.5), target=(0.0, 0.3, 0.0), res=(40, 40)))
+    params = mi.traverse(sc)
+    member = next(k for k in params.keys() if k.endswith("lumpy.vertex_positions"))
+    updates = {member: lambda p: mi.Float(np.asarray(p[member]) * rng.uniform(0.9, 1.1, dr.width(p[member]))),
+               "b.to_world": lambda p: mi.Transform4f().translate([0.3, 0.2, 0.1]) @ p["b.to_world"]}
+    before = _frame(FRAMES["map"], sc)
+    for key, make in updates.items():
+        params[key] = make(params)
+        params.update()
+        kept = _frame(FRAMES["map"], sc)
+        assert _equal(kept, _frame(FRAMES["map"], raster.load(sc))), f"after an update of {key}"
+        assert not _equal(kept, before), f"an update of {key} changed nothing"
+        before = kept
+
+
 def test_gradients_reach_updated_positions():
     """Positions set with gradients enabled are the ones rendered (a new AD
     variable on the same values is an update too)."""
