@@ -44,6 +44,7 @@ from mitsuba_plugins import ReliefError
 from . import clip as _clip
 from . import hiz as _hiz
 from . import reconstruction as _reconstruction
+from . import streams as _streams
 from .depth import EMPTY, NO_TRIANGLE, plane_inv_z, row_inv_z  # noqa: F401 (shared with hiz)
 
 SUBPIXEL = 256                # fixed-point steps per sample (8 bits, like GPUs)
@@ -257,7 +258,7 @@ def fragments(v0, v1, v2, camera, target: Target, *, tri=None, flip=None, cull=N
     if planes is None:
         planes = depth_planes(c0, c1, c2, camera, target, c)
     pa, pb, pe = planes
-    dr.eval(c0, c1, c2, pa, pb, pe)
+    _streams.evaluate(c0, c1, c2, pa, pb, pe)
     # Clip with internal ids 0..T-1 (they index planes, flip, offsets); report `tri`.
     k0, k1, k2, ktri = _clip.clip(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target.grid_w,
                                   target.grid_h, c)
@@ -281,7 +282,7 @@ def fragments_clipped(c0, c1, c2, camera, target: Target, *, tri=None, planes, d
     many fragments per lane."""
     c = c or camera.opaque()
     T = dr.width(c0[0])
-    dr.eval(c0, c1, c2, *planes)
+    _streams.evaluate(c0, c1, c2, *planes)
     return _rasterize_clipped(c0, c1, c2, dr.arange(mi.UInt32, T), camera, target, None, None, tuple(planes),
                               c, tri, depth_offset, lazy_tri=True,
                               hiz=hiz, materialize=materialize,
