@@ -5,8 +5,7 @@ writes more than about 8 arrays ran several times slower per array than one
 that writes fewer: at 200k elements 8 outputs took 0.41 ms, 9 took 2.9 ms,
 12 took 3.6-3.8 ms, and the same 12 as two kernels of 6 took 0.44 ms
 (reading 16 arrays in one kernel: 0.35 ms).  Where the step falls moves with
-where the arrays were allocated (every large allocation starts 64 bytes into
-a page), as cache-set conflicts between the output streams would.
+the allocation history; its cause is not established (docs/field-notes.md).
 :func:`evaluate` splits such an evaluation: later groups read what earlier
 ones wrote and recompute only what is not among them.  Used where it
 measured faster: the rasterizer's camera-space corners and depth planes (12
