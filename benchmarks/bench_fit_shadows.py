@@ -1,13 +1,10 @@
 """Fits from shadows (inverse.fit_scene): redner's test_shadow_light (an area light's position), Worchel & Alexa's object rotation from its shadow alone and square-caster corner (their Fig. 5); targets rendered by Mitsuba direct, ref: direct_projective's time per gradient step on the same scene."""
 from __future__ import annotations
 
-import os
 import sys
 import time
 
 import numpy as np
-
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "raster"))
 
 RES = 32
 
@@ -15,7 +12,7 @@ RES = 32
 def shadow_light_scene(offset=(0.0, 0.0, 0.0), res=RES, integrator="direct"):
     """redner's test_shadow_light: a 4 x 4 floor, a 1 x 1 blocker at y = 3, a
     0.2 x 0.2 area light at y = 5 (moved by ``offset``), the eye at (0, 2, -5)."""
-    from _rayref import T, diffuse, scene, sensor
+    from scenes.common import T, diffuse, scene, sensor
     return scene({
         "floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2.0), "bsdf": diffuse((0.5,) * 3)},
         "blocker": {"type": "rectangle", "to_world": T().translate([0, 3, 0]).rotate([1, 0, 0], 90).scale(0.5),
@@ -30,7 +27,7 @@ def rotation_scene(angle, res=RES, integrator="direct"):
     """An elongated box rotated by ``angle`` degrees about the vertical through
     its centre, above a floor under a point light; the eye looks down at the
     floor from below the box, which it does not see: only its shadow."""
-    from _rayref import T, diffuse, scene, sensor
+    from scenes.common import T, diffuse, scene, sensor
     return scene({
         "floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2.0), "bsdf": diffuse((0.7,) * 3)},
         "caster": {"type": "cube", "to_world": T().translate([0, 2.0, 0]).rotate([0, 1, 0], angle)
@@ -76,7 +73,7 @@ SQUARE = np.array([[-0.4, 2.0, -0.4], [0.4, 2.0, -0.4], [0.4, 2.0, 0.4], [-0.4, 
 def square_scene(vertices, res=RES, integrator="direct"):
     """Worchel & Alexa's Fig. 5 set-up: a square caster (two triangles) above a
     floor under a point light, seen only through its shadow (the eye below it)."""
-    from _rayref import T, diffuse, mesh, scene, sensor
+    from scenes.common import T, diffuse, mesh, scene, sensor
     caster = mesh("caster", vertices, [[0, 1, 2], [0, 2, 3]], bsdf=diffuse((0.6,) * 3))
     return scene({
         "floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2.0), "bsdf": diffuse((0.7,) * 3)},

@@ -1,21 +1,15 @@
 """Visibility gradients: raster (edge blending, moment shadow maps) against Mitsuba direct_projective, per gradient step, with the error against central differences of Mitsuba direct renders; and the fits only relief can do."""
 from __future__ import annotations
 
-import os
-import sys
 import time
 
 import numpy as np
-
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "raster"))
-# the finite-difference helpers live with the tests (tests/raster/core since the redesign)
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "raster", "core"))
 
 RES = (64, 48)
 
 
 def _scene(area: bool):
-    from _rayref import T, diffuse, scene, sensor
+    from scenes.common import T, diffuse, scene, sensor
     lights = {
         "lamp": {"type": "rectangle", "to_world": T().look_at(origin=[0.4, 2.0, 0.6], target=[0, -0.5, 0],
                                                              up=[0, 0, 1]).scale(0.1),
@@ -33,7 +27,7 @@ def _scene(area: bool):
 def _gradients(area, spp_mitsuba=64, reps=3):
     import drjit as dr
     import mitsuba as mi
-    import test_visibility_gradients as tv
+    from inverse import gradient_check as tv
     sc = _scene(area)
     motion = tv.Motion(sc, "box")
     w = tv.smooth_weights((RES[1], RES[0]), seed=1)

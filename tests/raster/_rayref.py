@@ -5,27 +5,9 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from scenes.common import diffuse, mesh, scene, sensor  # noqa: F401 (the tests' builders)
+
 T = mi.ScalarTransform4f
-
-
-def sensor(origin=(1.0, 2.0, 5.0), target=(0, 0, 0), up=(0, 1, 0), fov=40.0, res=(48, 36),
-           spp=4, **extra):
-    film = {"type": "hdrfilm", "width": res[0], "height": res[1], "rfilter": {"type": "box"},
-            **extra.pop("film", {})}
-    return {"type": "perspective", "fov": fov,
-            "to_world": T().look_at(origin=list(origin), target=list(target), up=list(up)),
-            "film": film, "sampler": {"type": "independent", "sample_count": spp}, **extra}
-
-
-def diffuse(rgb):
-    return {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(rgb)}}
-
-
-def scene(shapes: dict, sensor_dict=None, integrator="direct", **more):
-    d = {"type": "scene", "integrator": {"type": integrator}, "sensor": sensor_dict or sensor()}
-    d.update(shapes)
-    d.update(more)
-    return mi.load_dict(d, optimize=False)
 
 
 def primary_rays(sc, sensor_index=0):
@@ -71,29 +53,6 @@ def interior(index: np.ndarray, normal: np.ndarray | None = None) -> np.ndarray:
     ok[0, :] = ok[-1, :] = False
     ok[:, 0] = ok[:, -1] = False
     return ok
-
-
-def mesh(name, positions, faces, normals=None, uvs=None, bsdf=None):
-    """An mi.Mesh built from numpy arrays (V x 3 positions, F x 3 faces)."""
-    positions = np.asarray(positions, np.float32)
-    faces = np.asarray(faces, np.uint32)
-    m = mi.Mesh(name, len(positions), len(faces), has_vertex_normals=normals is not None,
-                has_vertex_texcoords=uvs is not None, props=_props(bsdf))
-    p = mi.traverse(m)
-    p["vertex_positions"] = mi.Float(positions.ravel())
-    p["faces"] = mi.UInt32(faces.ravel())
-    if normals is not None:
-        p["vertex_normals"] = mi.Float(np.asarray(normals, np.float32).ravel())
-    if uvs is not None:
-        p["vertex_texcoords"] = mi.Float(np.asarray(uvs, np.float32).ravel())
-    p.update()
-    return m
-
-
-def _props(bsdf):
-    props = mi.Properties()
-    props["bsdf"] = mi.load_dict(bsdf or diffuse((0.5, 0.5, 0.5)))
-    return props
 
 
 def steady(*maps):

@@ -9,7 +9,6 @@ Measured per parameter: the gradient of a random-weighted sum of the image
 per-pixel derivative image (forward mode) along one direction (cosine
 similarity, raw and over 3 x 3 pixel boxes: the finite difference moves an
 edge by a fraction of a pixel and spreads it over its neighbours)."""
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
@@ -17,6 +16,7 @@ import pytest
 import raster
 
 from _rayref import T, diffuse, scene, sensor
+from inverse.gradient_check import Motion, mitsuba_fd, raster_derivative_image, raster_gradient, smooth_weights
 
 RES = (40, 30)
 
@@ -46,58 +46,6 @@ def _primary_scene(seed):
     return scene(_objects(rng), sensor(origin=EYE, target=(0, 0, 0), res=RES))
 
 
-class Motion:
-    """A rigid translation ``d`` of one shape, through the parameter Mitsuba exposes."""
-
-    def __init__(self, sc, shape):
-        self.params = mi.traverse(sc)
-        self.key = f"{shape}.to_world" if f"{shape}.to_world" in self.params else f"{shape}.vertex_positions"
-        v = self.params[self.key]
-        self.base = mi.Transform4f(v) if "to_world" in self.key else mi.Float(v)
-
-    def set(self, d):
-        if "to_world" in self.key:
-            self.params[self.key] = mi.Transform4f().translate(d) @ self.base
-        else:
-            n = dr.width(self.base) // 3
-            offset = dr.ravel(mi.Point3f(d[0], d[1], d[2]) + dr.zeros(mi.Point3f, n))   # x y z per vertex
-            self.params[self.key] = self.base + offset
-        self.params.update()
-
-
-def mitsuba_fd(sc, setter, direction, eps, spp=1024, seed=3):
-    """Central finite difference of Mitsuba's image along ``direction``."""
-    imgs = []
-    for s in (+1, -1):
-        setter(mi.Vector3f(*[float(s * eps * x) for x in direction]))
-        imgs.append(np.array(mi.render(sc, spp=spp, seed=seed)))
-    setter(mi.Vector3f(0.0))
-    return (imgs[0] - imgs[1]) / (2 * eps)
-
-
-def raster_gradient(sc, setter, weights, **kw):
-    """d(sum(weights * image))/d(translation) by reverse mode (3-vector)."""
-    th = mi.Vector3f(0.0)
-    dr.enable_grad(th)
-    setter(th)
-    loss = dr.sum(raster.render(sc, **kw).color * mi.TensorXf(weights), axis=None)
-    dr.backward(loss)
-    g = np.array(dr.grad(th)).ravel()
-    setter(mi.Vector3f(0.0))
-    return g
-
-
-def raster_derivative_image(sc, setter, direction, **kw):
-    th = mi.Float(0.0)
-    dr.enable_grad(th)
-    setter(mi.Vector3f(*[th * float(x) for x in direction]))
-    img = raster.render(sc, **kw).color
-    dr.forward(th)
-    g = np.array(dr.grad(img))
-    setter(mi.Vector3f(0.0))
-    return g
-
-
 def cosine(a, b):
     a, b = np.ravel(a), np.ravel(b)
     return float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
@@ -108,22 +56,6 @@ def box3(img):
     p = np.pad(img, ((1, 1), (1, 1), (0, 0)), mode="edge")
     H, W = img.shape[:2]
     return sum(p[dy:dy + H, dx:dx + W] for dy in range(3) for dx in range(3))
-
-
-def smooth_weights(shape, seed):
-    """A random weight image varying over a few pixels' scale (bilinear from a
-    4 x 5 grid), so that the loss is smooth in sub-pixel motion and its
-    central difference converges."""
-    rng = np.random.default_rng(seed)
-    H, W = shape
-    coarse = rng.random((4, 5, 3))
-    y = np.linspace(0, 3, H)[:, None] + np.zeros((1, W))
-    x = np.linspace(0, 4, W)[None, :] + np.zeros((H, 1))
-    y0, x0 = np.minimum(y.astype(int), 2), np.minimum(x.astype(int), 3)
-    fy, fx = (y - y0)[..., None], (x - x0)[..., None]
-    c = lambda i, j: coarse[y0 + i, x0 + j]
-    w = (1 - fy) * ((1 - fx) * c(0, 0) + fx * c(0, 1)) + fy * ((1 - fx) * c(1, 0) + fx * c(1, 1))
-    return w.astype(np.float32)
 
 
 # silhouette gradients need a few samples per pixel: at 1 spp a short edge
