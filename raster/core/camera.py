@@ -109,8 +109,7 @@ class Camera:
         if name == "ThinLensCamera":
             lens = dict(aperture_radius=float(np.array(params["aperture_radius"]).ravel()[0]),
                         focus_distance=float(np.array(params["focus_distance"]).ravel()[0]))
-        proj = mi.perspective_projection(size, crop, offset, x_fov, near, far)
-        m = np.array(proj.matrix, dtype=np.float64).reshape(4, 4)
+        m = _projection("perspective_projection", size, crop, offset, x_fov, near, far)
         if not (np.allclose(m[3], [0, 0, 1, 0]) and m[0, 1] == 0 and m[1, 0] == 0
                 and m[0, 3] == 0 and m[1, 3] == 0):
             raise ReliefError(f"raster: sensor {sensor.id()!r}: unexpected projection matrix {m.tolist()}")
@@ -125,8 +124,7 @@ class Camera:
     @classmethod
     def _orthographic(cls, sensor, params, film, near, far) -> "Camera":
         size, crop, offset = film.size(), film.crop_size(), film.crop_offset()
-        m = np.array(mi.orthographic_projection(size, crop, offset, near, far).matrix,
-                     dtype=np.float64).reshape(4, 4)
+        m = _projection("orthographic_projection", size, crop, offset, near, far)
         if not (np.allclose(m[3], [0, 0, 0, 1]) and m[0, 1] == 0 and m[1, 0] == 0
                 and m[0, 2] == 0 and m[1, 2] == 0):
             raise ReliefError(f"raster: sensor {sensor.id()!r}: unexpected projection matrix {m.tolist()}")
@@ -175,6 +173,9 @@ class Camera:
             "cx": dr.opaque(mi.Float, self.cx), "cy": dr.opaque(mi.Float, self.cy),
             # the orthographic warp's 1/F follows the scene's bounds (a directional light's view)
             "inv_F": dr.opaque(mi.Float, 1.0 / self.warp_far) if self.orthographic else None,
+            # clip distances as opaque values too: as literals, an animated
+            # near_clip recompiled the clipper's and the shading's kernels
+            "near": _opaque(self.near), "far": _opaque(self.far),
         }
 
     # -- vectorized maps ----------------------------------------------------
@@ -237,3 +238,23 @@ class Camera:
             return mi.Point3f(o), self.dir_to_world(mi.Vector3f(0.0, 0.0, 1.0), c) + dr.zeros(mi.Vector3f, dr.width(X))
         d = dr.normalize(self.dir_to_world(self.camera_direction(X, Y, c, scale), c))
         return mi.Point3f(*c["o"]), d
+
+
+def _opaque(v):
+    """An opaque Dr.Jit scalar of ``v`` (itself if it is one already: a light
+    view's :meth:`Camera.with_opaque_clip`)."""
+    return v if dr.is_array_v(v) else dr.opaque(mi.Float, float(v))
+
+
+def _projection(name, size, crop, offset, *values) -> np.ndarray:
+    """Mitsuba's ``perspective_projection`` / ``orthographic_projection`` as a
+    (4, 4) float64 array, computed by the scalar variant where it is built:
+    in a JIT variant the matrix is a kernel with the clip distances and the
+    field of view as literals, compiled anew whenever they change."""
+    try:
+        m = mi.scalar_rgb
+    except (AttributeError, ImportError):
+        m = mi
+    v2 = m.ScalarVector2i
+    proj = getattr(m, name)(v2(list(size)), v2(list(crop)), v2(list(offset)), *[float(x) for x in values])
+    return np.array(proj.matrix, dtype=np.float64).reshape(4, 4)

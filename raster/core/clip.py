@@ -32,7 +32,7 @@ def planes(camera, grid_w: int, grid_h: int, c=None):
     """Camera-space half spaces a.p + d >= 0 as (ax, ay, az, d) tuples:
     near, far, then the guard band left/right/top/bottom."""
     c = c or camera.opaque()
-    return [(0.0, 0.0, 1.0, -camera.near), (0.0, 0.0, -1.0, camera.far)] + \
+    return [(0.0, 0.0, 1.0, -c["near"]), (0.0, 0.0, -1.0, c["far"])] + \
         border_planes(grid_w, grid_h, float(GUARD), c)
 
 

@@ -34,7 +34,7 @@ def clip_planes(camera, target, c):
     a little inside the rasterizer's own (raster.core.clip.planes), so that every
     clipped triangle passes its clipper untouched; no far plane: volumes reach
     infinity."""
-    near = camera.near * (1.0 + 1e-4) + 1e-7
+    near = c["near"] * (1.0 + 1e-4) + 1e-7
     return [(0.0, 0.0, 1.0, -near)] + _clip.border_planes(target.grid_w, target.grid_h, _clip.GUARD - 64, c)
 
 
