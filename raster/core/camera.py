@@ -174,7 +174,7 @@ class Camera:
             # the orthographic warp's 1/F follows the scene's bounds (a directional light's view)
             "inv_F": dr.opaque(mi.Float, 1.0 / self.warp_far) if self.orthographic else None,
             # clip distances as opaque values too: as literals, an animated
-            # near_clip recompiled the clipper's and the shading's kernels
+            # near_clip recompiled the clippers' kernels every frame
             "near": _opaque(self.near), "far": _opaque(self.far),
         }
 
