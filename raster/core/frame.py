@@ -11,7 +11,6 @@ import numpy as np
 
 from mitsuba_plugins import ReliefError
 
-from . import reconstruction as _reconstruction
 
 
 @dataclass
@@ -71,7 +70,7 @@ def assemble(data, target, gb, color, *, lit, stencil) -> Frame:
     if target.spp == 1:
         # one sample per pixel: it is the representative one
         valid, depth, normal, uv, part = gb.valid, gb.t, gb.n, gb.uv, gb.part
-        if not _reconstruction.is_box(target.rfilter):
+        if target.resolve_gathers:
             # the filter gathers the colour: evaluate it with the AOVs in one
             # kernel (a gather's source left lazy is a kernel of its own per
             # channel, each recomputing the G-buffer and the shading)

@@ -100,11 +100,18 @@ class Target:
         n = self.n
         return dr.arange(mi.UInt32, self.width * self.height) * self.spp + (n // 2) * n + n // 2
 
+    @property
+    def resolve_gathers(self) -> bool:
+        """Whether :meth:`resolve` reads other pixels' samples (any filter but
+        box): a gather, whose source is best evaluated first, with whatever
+        else the same kernel computes."""
+        return not _reconstruction.is_box(self.rfilter)
+
     def resolve(self, values):
         """The film's reconstruction filter over the samples (pixel-major order):
         box, the mean over the n x n samples of each pixel; tent, gaussian, ...
         as Mitsuba weights samples (:mod:`raster.core.reconstruction`)."""
-        if not _reconstruction.is_box(self.rfilter):
+        if self.resolve_gathers:
             return _reconstruction.resolve(self, values, self.rfilter)
         if self.spp == 1:
             return values
