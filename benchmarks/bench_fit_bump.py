@@ -49,10 +49,8 @@ def measure(small=False, methods=METHODS, names=None):
     for name, (seed, kind, kw) in scenes_list(small).items():
         if names and name not in names:
             continue
-        truth_dict, truth = bf.generated(seed, kind, **kw)
-        truth_scene = mi.load_dict(truth_dict, optimize=False)
-        n = len(truth_scene.sensors())
-        targets = [np.array(mi.render(truth_scene, sensor=i, spp=1024, seed=1000 + i)) for i in range(n)]
+        truth_scene, _, _, targets = bf.generated_case(seed, kind, **kw)
+        n = len(targets)
 
         def held_out(s):
             return psnr(np.array(mi.render(s, sensor=n - 1, spp=EVAL_SPP, seed=77)), targets[-1])

@@ -32,18 +32,13 @@ RES, HRES, TARGET_SPP, EVAL_SPP = 48, 16, 1024, 256
 
 
 def _case(kind, seed, diffuse=False):
-    import mitsuba as mi
     from scenes import bump_fit as bf
-    kw = dict(res=RES, height_res=HRES)
-    truth_dict, truth = bf.generated(seed, kind, **kw)
-    start, _ = bf.generated(seed, kind, texture=bf.flat_texture(kind, HRES), **kw)
-    if diffuse:
-        for d in (truth_dict, start):
-            d["plane"]["bsdf"]["bsdf"]["specular_reflectance"] = 0.0   # roughplastic's lobe off
-    truth_scene = mi.load_dict(truth_dict, optimize=False)
-    n = len(truth_scene.sensors())
-    targets = [np.array(mi.render(truth_scene, sensor=i, spp=TARGET_SPP, seed=1000 + i)) for i in range(n)]
-    return mi.load_dict(start, optimize=False), truth.astype(np.float64), targets, bf.param_of(kind)
+
+    def lobe_off(d):
+        d["plane"]["bsdf"]["bsdf"]["specular_reflectance"] = 0.0   # roughplastic's lobe off
+    _, start, truth, targets = bf.generated_case(seed, kind, res=RES, height_res=HRES, target_spp=TARGET_SPP,
+                                                 edit=lobe_off if diffuse else None)
+    return start, truth.astype(np.float64), targets, bf.param_of(kind)
 
 
 def _texel_under_pixel_centres(scene, sensor, param, params):

@@ -297,6 +297,23 @@ def generated(seed, kind="height", res=64, height_res=32, spp=16, views=None, li
 AREA_HALF = 0.4                               # the area lights' half-size
 
 
+def generated_case(seed, kind, *, target_spp=1024, edit=None, **scene):
+    """The fit's set-up on :func:`generated` (``seed``, ``kind`` and its other
+    arguments ``scene``): ``(truth scene, start scene, true texture,
+    targets)``, the start carrying :func:`flat_texture`, the targets one
+    Mitsuba render per sensor at ``target_spp`` (the held-out view's last,
+    seeds 1000 + i).  ``edit(d)``, if given, changes both scene dicts before
+    they load."""
+    truth_dict, truth = generated(seed, kind, **scene)
+    start_dict, _ = generated(seed, kind, texture=flat_texture(kind, truth.shape[0]), **scene)
+    if edit is not None:
+        for d in (truth_dict, start_dict):
+            edit(d)
+    truth_scene = mi.load_dict(truth_dict, optimize=False)
+    targets = render_targets(truth_scene, spp=target_spp, seed=1000)
+    return truth_scene, mi.load_dict(start_dict, optimize=False), truth, targets
+
+
 def _blocks_view(centre, eye) -> bool:
     """Whether an area light at ``centre`` (facing the origin) lies across a
     line of sight from ``eye`` to the plane (its bounding disc; 5x5 points

@@ -39,13 +39,8 @@ def targets():
 def _generated_case(kind, seed):
     """A random scene of scenes.bump_fit.generated at test size: the truth
     scene (targets, 1024 spp) and the fit's scene starting flat."""
-    kw = dict(res=GEN_RES, height_res=GEN_HRES)
-    truth_dict, truth = bf.generated(seed, kind, **kw)
-    truth_scene = mi.load_dict(truth_dict, optimize=False)
-    n = len(truth_scene.sensors())
-    targets = [np.array(mi.render(truth_scene, sensor=i, spp=1024, seed=1000 + i)) for i in range(n)]
-    start, _ = bf.generated(seed, kind, texture=bf.flat_texture(kind, GEN_HRES), **kw)
-    return truth_scene, mi.load_dict(start, optimize=False), targets, n
+    truth_scene, start, _, targets = bf.generated_case(seed, kind, res=GEN_RES, height_res=GEN_HRES)
+    return truth_scene, start, targets, len(targets)
 
 
 def test_default_fit_on_generated_scenes():
