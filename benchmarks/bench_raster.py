@@ -21,5 +21,5 @@ def _frames(sc, r):
     return [("shaded", {}, "shade", (meshes, vp, eye, gl.lights_from_mitsuba(sc)), {"cull": True})]
 
 
-def run(repeat: int = 5):
+def run(repeat: int = 15):
     return cases.compare("shade", _frames, repeat=repeat)

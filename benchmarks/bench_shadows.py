@@ -99,6 +99,6 @@ def _map_frames(sc, r, size=1024):
              (meshes, vp, eye, light_vp, spot), {"size": size, "bias": 1e-3, "cull": True})]
 
 
-def run(repeat: int = 5):
+def run(repeat: int = 15):
     return cases.compare("spot", _map_frames, repeat=repeat) + \
         cases.compare("point", _volume_frames, repeat=repeat, check=_check_volumes)
