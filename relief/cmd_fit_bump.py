@@ -4,7 +4,8 @@ one target image per sensor.
     relief fit bump SCENE.xml --target v0.exr --target v1.exr --param KEY
                     [--iterations N] [--lr 0.03] [--smoothness 0] [--levels 1]
                     [--precondition L] [--sensors 0,1] [--backend mitsuba|raster]
-                    [--free-texels] [--checkpoint-every N] [--resume] [-o out/fit_bump]
+                    [--free-texels] [--starts current,search,START.exr]
+                    [--checkpoint-every N] [--resume] [-o out/fit_bump]
 
 Writes, into the output folder: ``texture.exr`` (the fitted texture data, rows
 as Mitsuba's bitmap stores them, so it loads back as the same texture),
@@ -41,6 +42,10 @@ def add_bump_parser(kinds):
     p.add_argument("--free-texels", action="store_true",
                    help="fit a tilt or normal map's slopes texel by texel (default: as the gradient of a height "
                         "field, the integrability constraint)")
+    p.add_argument("--starts", default=None, metavar="S,S,...",
+                   help="fit from each start and keep the fit whose renders match the targets best "
+                        "(inverse.fit_bump_starts): current (the scene's texture), search (the per-texel "
+                        "search) or an EXR texture; default: the scene's texture alone")
     p.set_defaults(func=run_bump)
 
 
@@ -53,6 +58,17 @@ def _sensors(text):
         raise ReliefError(f"--sensors: expected comma-separated indices, got {text!r}") from None
 
 
+def _starts(text):
+    """None, or the starts of ``--starts``: names kept, EXR paths read."""
+    if text is None:
+        return None
+    from mitsuba_plugins.imageio import read_exr
+    starts = [x.strip() for x in text.split(",") if x.strip()]
+    if not starts:
+        raise ReliefError(f"--starts: expected current, search or EXR paths, comma-separated, got {text!r}")
+    return [x if x in ("current", "search") else read_exr(x) for x in starts]
+
+
 def run_bump(args):
     import inverse
     from .cmd_fit import checkpoint_path, load_fit_scene, plot_history, read_targets
@@ -61,13 +77,19 @@ def run_bump(args):
     sensors = _sensors(args.sensors)
     scene = load_fit_scene(args)
     targets = read_targets(args.target)
-    result = inverse.fit_bump(scene, targets, args.param, iterations=iterations, lr=args.lr,
-                              smoothness=args.smoothness, levels=args.levels,
-                              precondition=args.precondition, sensors=sensors, spp=args.spp,
-                              seed=args.seed, backend=args.backend, raster_spp=args.raster_spp,
-                              integrable=False if args.free_texels else None,
-                              checkpoint=checkpoint_path(args), checkpoint_every=args.checkpoint_every,
-                              resume=args.resume, progress=True)
+    starts = _starts(args.starts)
+    if starts is not None and (args.checkpoint_every or args.resume or args.checkpoint):
+        raise ReliefError("--starts: not with --checkpoint, --checkpoint-every or --resume "
+                          "(one checkpoint file cannot hold several fits)")
+    settings = dict(iterations=iterations, lr=args.lr, smoothness=args.smoothness, levels=args.levels,
+                    precondition=args.precondition, sensors=sensors, spp=args.spp, seed=args.seed,
+                    backend=args.backend, raster_spp=args.raster_spp,
+                    integrable=False if args.free_texels else None, progress=True)
+    if starts is None:
+        result = inverse.fit_bump(scene, targets, args.param, checkpoint=checkpoint_path(args),
+                                  checkpoint_every=args.checkpoint_every, resume=args.resume, **settings)
+    else:
+        result = inverse.fit_bump_starts(scene, targets, args.param, starts=starts, **settings)
     os.makedirs(args.outdir, exist_ok=True)
     written = []
     tex = os.path.join(args.outdir, "texture.exr")
@@ -80,7 +102,7 @@ def run_bump(args):
     summary = {"param": args.param, "targets": args.target, "sensors": sensors, "texture": tex,
                "shape": list(result.value.shape), "iterations": iterations, "lr": args.lr,
                "smoothness": args.smoothness, "levels": args.levels, "precondition": args.precondition,
-               "backend": args.backend, "integrable": not args.free_texels,
+               "backend": args.backend, "integrable": not args.free_texels, "starts": args.starts,
                "renders": result.renders, "seconds": result.seconds,
                "method": result.method, "status": result.status, "message": result.message,
                "history": result.history}

@@ -3,6 +3,8 @@ images match best (an unbiased two-render score) kept.  On a generated scene
 with the true map among the starts, the kept fit is the one from the truth,
 identical to a plain fit_bump from it (same seeds), and its held-out view
 beats the flat start's (Mitsuba renders against Mitsuba targets)."""
+import os
+
 import numpy as np
 import mitsuba as mi
 import pytest
@@ -50,3 +52,40 @@ def test_bad_arguments_are_refused():
         inverse.fit_bump_starts(scene, targets, key, starts=())
     with pytest.raises(ReliefError, match="param"):
         inverse.fit_bump_starts(scene, targets, "plane.bsdf.nope", starts=("current",))
+
+
+def test_cli_starts_equal_the_api(tmp_path, capsys):
+    """``relief fit bump --starts current,search,START.exr`` gives the texture
+    inverse.fit_bump_starts gives on the same scene, and says which start it
+    kept; --starts with --resume is a clear error."""
+    from relief.cli import main
+    from mitsuba_plugins.imageio import read_exr, write_exr
+    from scenes.export import export_xml
+    seed = int(np.random.SeedSequence().entropy % 10_000)
+    d, truth = bf.generated(seed, "height", res=24, height_res=8, views=2)
+    start_dict, _ = bf.generated(seed, "height", res=24, height_res=8, views=2,
+                                 texture=bf.flat_texture("height", 8))
+    truth_scene = mi.load_dict(d, optimize=False)
+    targets = bf.render_targets(truth_scene, spp=64)[:2]
+    xml = str(tmp_path / "scene.xml")
+    export_xml(start_dict, xml)
+    args = []
+    for k in range(2):
+        args += ["--target", str(tmp_path / f"v{k}.exr")]
+        write_exr(args[-1], targets[k])
+    start_file = str(tmp_path / "start.exr")
+    write_exr(start_file, np.asarray(truth, np.float32))
+    key = bf.param_of("height")
+    out = str(tmp_path / "out")
+    argv = ["fit", "bump", xml, *args, "--param", key, "--iterations", "6", "--sensors", "0,1",
+            "--starts", f"current,search,{start_file}", "-o", out]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "kept the start" in printed
+    got = read_exr(os.path.join(out, "texture.exr"))
+    scene = mi.load_file(xml)
+    r = inverse.fit_bump_starts(scene, targets, key, starts=("current", "search", read_exr(start_file)),
+                                iterations=6, sensors=[0, 1])
+    assert np.allclose(got, r.value, rtol=0, atol=1e-5), seed
+    assert main(argv + ["--resume"]) == 2
+    assert "--starts" in capsys.readouterr().err
