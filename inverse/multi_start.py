@@ -59,7 +59,7 @@ def fit_bump_starts(scene, targets, param, *, starts=("current", "search"), **kw
         r = fit_bump(scene, targets, param, init=init, **kwargs)
         texture = np.array(mi.traverse(scene)[param])
         runs.append((_score(scene, param, targets, texture, kwargs), name, r, texture))
-    score, name, best, texture = min(runs, key=lambda run: run[0])
+    _, name, best, texture = min(runs, key=lambda run: run[0])
     params = mi.traverse(scene)
     params[param] = mi.TensorXf(texture)
     params.update()
@@ -72,7 +72,8 @@ def fit_bump_starts(scene, targets, param, *, starts=("current", "search"), **kw
 
 def _score(scene, param, targets, texture, kwargs) -> float:
     """mean over the views of mean((I₁ − T)(I₂ − T)), two renders of
-    ``texture`` by the fit's own renderer with seeds no fit step uses."""
+    ``texture`` by the fit's own renderer, from another seed base than the
+    fit's steps (the same two seeds for every start)."""
     from .fit_bump import Objective
     obj = Objective(scene, param, targets, kwargs.get("sensors"), backend=kwargs.get("backend", "mitsuba"),
                     spp=kwargs.get("spp", 0), raster_spp=kwargs.get("raster_spp", 4),
