@@ -60,7 +60,6 @@ def fit_bump_starts(scene, targets, param, *, starts=("current", "search"), **kw
         texture = np.array(mi.traverse(scene)[param])
         runs.append((_score(scene, param, targets, texture, kwargs), name, r, texture))
     _, name, best, texture = min(runs, key=lambda run: run[0])
-    params = mi.traverse(scene)
     params[param] = mi.TensorXf(texture)
     params.update()
     best.renders = sum(run[2].renders for run in runs) + 2 * len(targets) * len(runs)

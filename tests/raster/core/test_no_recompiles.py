@@ -37,20 +37,30 @@ def _compiled(fn):
         return [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT and not k["cache_hit"]]
 
 
-@pytest.mark.parametrize("frame", list(FRAMES))
-@pytest.mark.parametrize("key", ["sensor.near_clip", "sensor.x_fov"])
-def test_a_camera_change_compiles_nothing(frame, key):
-    sc = _scene()
+def _compiled_after_second_change(sc, frame, key, draw):
+    """(value, kernels compiled by the frame after the second of two changes
+    of ``key`` to values ``draw()`` gives)."""
     params = mi.traverse(sc)
     render = lambda: raster.render(sc, **FRAMES[frame])
     dr.eval(render().color)
-    draw = (lambda: random.uniform(0.011, 0.05)) if key.endswith("near_clip") else (lambda: random.uniform(35.0, 50.0))
     for _ in range(2):      # the first change runs the import's refresh path once (its own kernels)
         value = draw()
         params[key] = value
         params.update()
         dr.eval()          # Mitsuba's own update of the sensor compiles a kernel of its own
         new = _compiled(render)
+    return value, new
+
+
+def _near():
+    return random.uniform(0.011, 0.05)
+
+
+@pytest.mark.parametrize("frame", list(FRAMES))
+@pytest.mark.parametrize("key", ["sensor.near_clip", "sensor.x_fov"])
+def test_a_camera_change_compiles_nothing(frame, key):
+    draw = _near if key.endswith("near_clip") else (lambda: random.uniform(35.0, 50.0))
+    value, new = _compiled_after_second_change(_scene(), frame, key, draw)
     assert not new, f"{frame}: {key} = {value}: {len(new)} kernels compiled " \
                     f"(sizes {[k['size'] for k in new]})"
 
@@ -64,12 +74,5 @@ def test_an_orthographic_near_change_compiles_nothing(frame):
     sc = scene({"floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2),
                           "bsdf": diffuse((0.7,) * 3)},
                 "light": point((1.0, 3.0, 1.5), 12.0)}, ortho)
-    params = mi.traverse(sc)
-    render = lambda: raster.render(sc, **FRAMES[frame])
-    dr.eval(render().color)
-    for _ in range(2):
-        params["sensor.near_clip"] = random.uniform(0.011, 0.05)
-        params.update()
-        dr.eval()
-        new = _compiled(render)
+    _, new = _compiled_after_second_change(sc, frame, "sensor.near_clip", _near)
     assert not new
