@@ -77,3 +77,30 @@ def test_cli_errors_name_the_input(tmp_path, capsys):
     assert "missing.xml" in capsys.readouterr().err
     assert main(["render", "nosuchscene", "-o", str(tmp_path / "x.exr")]) == 2
     assert "nosuchscene" in capsys.readouterr().err
+
+
+def test_packages_import_before_a_variant_is_set():
+    """``import raster`` (or inverse, scenes, the CLI, the benchmarks) must not
+    need a Mitsuba variant, and what it defines for one (the scene cache's
+    traversal callback) must follow the variant set afterwards: a frame after
+    an update equals a fresh import's."""
+    import subprocess
+    import sys
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    code = (
+        "import mitsuba as mi, numpy as np\n"
+        "import raster, inverse, scenes, benchmarks, relief.cli, mitsuba_plugins\n"
+        "assert mi.variant() is None, mi.variant()\n"
+        f"mitsuba_plugins.register({mitsuba_plugins.requested_variant()!r})\n"
+        "from scenes import common\n"
+        "s = common.scene({'ball': {'type': 'sphere', 'bsdf': common.diffuse([0.5, 0.6, 0.7])},\n"
+        "                  'sun': {'type': 'directional', 'direction': [0, -1, -1]}},\n"
+        "                 common.sensor(res=(16, 12)))\n"
+        "a = raster.render(s).color\n"
+        "p = mi.traverse(s); p['ball.to_world'] = mi.ScalarTransform4f().translate([0.3, 0, 0]); p.update()\n"
+        "b, ref = np.array(raster.render(s).color), np.array(raster.render(raster.load(s)).color)\n"
+        "assert np.array_equal(b, ref) and not np.array_equal(np.array(a), b)\n"
+        "print('ok')\n")
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-2000:]

@@ -106,7 +106,7 @@ def _geometry_state(scene):
     of which BSDF each shape has (``set_bsdf``: materials, two-sidedness)."""
     values = []
     # the scene's own children that are shapes: its shapes and shape groups
-    scene.traverse(_Parameters(scene, "", values, {scene}, lambda obj: isinstance(obj, mi.Shape), own=False))
+    scene.traverse(_parameters(scene, "", values, {scene}, lambda obj: isinstance(obj, mi.Shape), own=False))
     key, values = _state(values)
     bsdfs = [s.bsdf() for s in scene.shapes()]      # held: their ids stay theirs
     return key + tuple(id(b) for b in bsdfs), values + bsdfs
@@ -118,33 +118,51 @@ def _sensor_state(sensor):
     return _state(values)
 
 
-class _Parameters(mi.TraversalCallback):
-    """The parameter values one node's ``traverse`` reports, and those of its
-    children that ``follow`` accepts (``mi.traverse`` of the whole scene
-    visits every BSDF, texture and emitter too: 0.5 ms a frame)."""
+def _parameters(node, prefix, out, seen, follow, own=True):
+    """A ``TraversalCallback`` that collects the parameter values one node's
+    ``traverse`` reports, and those of its children that ``follow`` accepts
+    (``mi.traverse`` of the whole scene visits every BSDF, texture and
+    emitter too: 0.5 ms a frame); ``own`` False: only the children's values."""
+    return _callback_class()(node, prefix, out, seen, follow, own)
 
-    def __init__(self, node, prefix, out, seen, follow, own=True):
-        mi.TraversalCallback.__init__(self)
-        self.node, self.prefix, self.out, self.seen, self.follow = node, prefix, out, seen, follow
-        self.own = own      # False: only the children's values
 
-    def put(self, name, value, flags, cpptype=None):
-        if isinstance(value, mi.Object):
-            if self.follow(value):
-                _collect(value, f"{self.prefix}{name}.", self.out, self.seen, self.follow)
-            return
-        if not self.own:
-            return
-        if cpptype is not None:
-            value = mi.get_property(value, cpptype, self.node)
-        self.out.append((self.prefix + name, value))
+_callback_classes = {}
+
+
+def _callback_class():
+    # mi.TraversalCallback is the active variant's class (none before a
+    # variant is set: ``import raster`` must not need one), so one subclass
+    # per variant, made when first used
+    variant = mi.variant()
+    cls = _callback_classes.get(variant)
+    if cls is None:
+        cls = _callback_classes[variant] = type("_Parameters", (mi.TraversalCallback,), {
+            "__init__": _callback_init, "put": _callback_put})
+    return cls
+
+
+def _callback_init(self, node, prefix, out, seen, follow, own):
+    mi.TraversalCallback.__init__(self)
+    self.node, self.prefix, self.out, self.seen, self.follow, self.own = node, prefix, out, seen, follow, own
+
+
+def _callback_put(self, name, value, flags, cpptype=None):
+    if isinstance(value, mi.Object):
+        if self.follow(value):
+            _collect(value, f"{self.prefix}{name}.", self.out, self.seen, self.follow)
+        return
+    if not self.own:
+        return
+    if cpptype is not None:
+        value = mi.get_property(value, cpptype, self.node)
+    self.out.append((self.prefix + name, value))
 
 
 def _collect(node, prefix, out, seen, follow):
     if node in seen:
         return
     seen.add(node)
-    node.traverse(_Parameters(node, prefix, out, seen, follow))
+    node.traverse(_parameters(node, prefix, out, seen, follow))
 
 
 def _state(named):
