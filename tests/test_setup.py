@@ -81,17 +81,20 @@ def test_cli_errors_name_the_input(tmp_path, capsys):
 
 def test_packages_import_before_a_variant_is_set():
     """``import raster`` (or inverse, scenes, the CLI, the benchmarks) must not
-    need a Mitsuba variant, and what it defines for one (the scene cache's
-    traversal callback) must follow the variant set afterwards: a frame after
-    an update equals a fresh import's."""
+    need a Mitsuba variant (the scene cache's traversal callback subclasses
+    a class that exists only once one is set), and the cache must work in the
+    variant set afterwards, also after a switch to another variant and back:
+    a frame after an update equals a fresh import's."""
     import subprocess
     import sys
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    variant = mitsuba_plugins.requested_variant()
+    mono = variant.replace("_rgb", "_mono") if variant.endswith("_rgb") else "llvm_ad_mono"
     code = (
         "import mitsuba as mi, numpy as np\n"
         "import raster, inverse, scenes, benchmarks, relief.cli, mitsuba_plugins\n"
         "assert mi.variant() is None, mi.variant()\n"
-        f"mitsuba_plugins.register({mitsuba_plugins.requested_variant()!r})\n"
+        f"mitsuba_plugins.register({variant!r})\n"
         "from scenes import common\n"
         "s = common.scene({'ball': {'type': 'sphere', 'bsdf': common.diffuse([0.5, 0.6, 0.7])},\n"
         "                  'sun': {'type': 'directional', 'direction': [0, -1, -1]}},\n"
@@ -100,6 +103,17 @@ def test_packages_import_before_a_variant_is_set():
         "p = mi.traverse(s); p['ball.to_world'] = mi.ScalarTransform4f().translate([0.3, 0, 0]); p.update()\n"
         "b, ref = np.array(raster.render(s).color), np.array(raster.render(raster.load(s)).color)\n"
         "assert np.array_equal(b, ref) and not np.array_equal(np.array(a), b)\n"
+        # another variant in between, then this one again
+        f"mitsuba_plugins.register({mono!r})\n"
+        "m = common.scene({'ball': {'type': 'sphere'}, 'sun': {'type': 'directional', 'direction': [0, -1, -1]}},\n"
+        "                 common.sensor(res=(16, 12)))\n"
+        "c = np.array(raster.render(m).color)\n"
+        "q = mi.traverse(m); q['ball.to_world'] = mi.ScalarTransform4f().translate([0.3, 0, 0]); q.update()\n"
+        "d = np.array(raster.render(m).color)\n"
+        "assert np.array_equal(d, np.array(raster.render(raster.load(m)).color)) and not np.array_equal(c, d)\n"
+        f"mitsuba_plugins.register({variant!r})\n"
+        "p = mi.traverse(s); p['ball.to_world'] = mi.ScalarTransform4f().translate([0, 0.2, 0]); p.update()\n"
+        "assert np.array_equal(np.array(raster.render(s).color), np.array(raster.render(raster.load(s)).color))\n"
         "print('ok')\n")
     env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
     r = subprocess.run([sys.executable, "-c", code], cwd=root, env=env, capture_output=True, text=True)

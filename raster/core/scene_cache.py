@@ -126,19 +126,17 @@ def _parameters(node, prefix, out, seen, follow, own=True):
     return _callback_class()(node, prefix, out, seen, follow, own)
 
 
-_callback_classes = {}
+_callback_class_made = []
 
 
 def _callback_class():
-    # mi.TraversalCallback is the active variant's class (none before a
-    # variant is set: ``import raster`` must not need one), so one subclass
-    # per variant, made when first used
-    variant = mi.variant()
-    cls = _callback_classes.get(variant)
-    if cls is None:
-        cls = _callback_classes[variant] = type("_Parameters", (mi.TraversalCallback,), {
-            "__init__": _callback_init, "put": _callback_put})
-    return cls
+    # mi.TraversalCallback cannot be reached before a variant is set (one
+    # class serves every variant), and ``import raster`` must not need one:
+    # the subclass is made when first used
+    if not _callback_class_made:
+        _callback_class_made.append(type("_Parameters", (mi.TraversalCallback,), {
+            "__init__": _callback_init, "put": _callback_put}))
+    return _callback_class_made[0]
 
 
 def _callback_init(self, node, prefix, out, seen, follow, own):
