@@ -132,7 +132,7 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
         c = _frame(replace(data, camera=cam), **passes).color
         color = c if color is None else color + c
         dr.eval(color)
-    return replace(frame, color=color * (1.0 / len(views)))
+    return frame.replace(color=color * (1.0 / len(views)))
 
 
 def _frame(data, *, spp, shading, cull, phong, xtoon, visibility, texture_filter, priority, transparency,
