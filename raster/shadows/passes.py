@@ -294,6 +294,8 @@ class ShadowPass:
             cols.append(t.resolve(dr.select(self.gb.valid, s, 1.0)))
         if L == 0:
             return mi.TensorXf(dr.zeros(mi.Float, 0), shape=(H, W, 0))
+        if L == 1:      # (H, W, 1) is the column itself: no scatter into a buffer
+            return mi.TensorXf(cols[0], shape=(H, W, 1))
         # interleave to (H, W, L)
         n = H * W
         out = dr.zeros(mi.Float, n * L)
