@@ -28,6 +28,7 @@ else refers to any more is dropped at the next call.
 """
 from __future__ import annotations
 
+import functools
 import sys
 from dataclasses import dataclass
 
@@ -126,34 +127,28 @@ def _parameters(node, prefix, out, seen, follow, own=True):
     return _callback_class()(node, prefix, out, seen, follow, own)
 
 
-_callback_class_made = []
-
-
+@functools.cache
 def _callback_class():
     # mi.TraversalCallback cannot be reached before a variant is set (one
     # class serves every variant), and ``import raster`` must not need one:
     # the subclass is made when first used
-    if not _callback_class_made:
-        _callback_class_made.append(type("_Parameters", (mi.TraversalCallback,), {
-            "__init__": _callback_init, "put": _callback_put}))
-    return _callback_class_made[0]
+    class _Parameters(mi.TraversalCallback):
+        def __init__(self, node, prefix, out, seen, follow, own):
+            mi.TraversalCallback.__init__(self)
+            self.node, self.prefix, self.out, self.seen, self.follow, self.own = \
+                node, prefix, out, seen, follow, own
 
-
-def _callback_init(self, node, prefix, out, seen, follow, own):
-    mi.TraversalCallback.__init__(self)
-    self.node, self.prefix, self.out, self.seen, self.follow, self.own = node, prefix, out, seen, follow, own
-
-
-def _callback_put(self, name, value, flags, cpptype=None):
-    if isinstance(value, mi.Object):
-        if self.follow(value):
-            _collect(value, f"{self.prefix}{name}.", self.out, self.seen, self.follow)
-        return
-    if not self.own:
-        return
-    if cpptype is not None:
-        value = mi.get_property(value, cpptype, self.node)
-    self.out.append((self.prefix + name, value))
+        def put(self, name, value, flags, cpptype=None):
+            if isinstance(value, mi.Object):
+                if self.follow(value):
+                    _collect(value, f"{self.prefix}{name}.", self.out, self.seen, self.follow)
+                return
+            if not self.own:
+                return
+            if cpptype is not None:
+                value = mi.get_property(value, cpptype, self.node)
+            self.out.append((self.prefix + name, value))
+    return _Parameters
 
 
 def _collect(node, prefix, out, seen, follow):
