@@ -16,6 +16,23 @@ from scenes import bump_fit as bf
 ITER = 30
 
 
+def _emitter_order(scene):
+    return [tuple(np.round(np.array(e.get_shape().bbox().center()), 4)) if e.get_shape() is not None
+            else e.id() for e in scene.emitters()]
+
+
+def _load_like(scene, seed, kind):
+    """Another load of the fit's start scene with its emitters in ``scene``'s
+    order: Mitsuba 3.9.1 orders three or more area lights differently from one
+    load to the next (5 of 60 loads), which changes the noise and so the fit
+    (docs/field-notes.md)."""
+    for _ in range(50):
+        _, alone, _, _ = bf.generated_case(seed, kind, res=32, height_res=16, target_spp=1)
+        if _emitter_order(alone) == _emitter_order(scene):
+            return alone
+    raise AssertionError(f"seed {seed}: no load in 50 had the emitters' order of the first")
+
+
 def test_the_start_that_fits_best_is_kept():
     seed = int(np.random.SeedSequence().entropy % 10_000)
     kind = bf.MAP_KINDS[seed % len(bf.MAP_KINDS)]
@@ -28,7 +45,7 @@ def test_the_start_that_fits_best_is_kept():
     # the same fits, one by one
     fits = []
     for init in (None, truth):
-        _, alone, _, _ = bf.generated_case(seed, kind, res=32, height_res=16, target_spp=1)
+        alone = _load_like(scene, seed, kind)
         fits.append((inverse.fit_bump(alone, targets[:-1], key, sensors=sensors, iterations=ITER, init=init),
                      alone, np.array(mi.traverse(alone)[key])))
     # the kept texture is one of the two fits (float rounding between scenes) ...
@@ -71,8 +88,12 @@ def test_cli_starts_equal_the_api(tmp_path, capsys):
     from mitsuba_plugins.imageio import read_exr, write_exr
     from scenes.export import export_xml
     seed = int(np.random.SeedSequence().entropy % 10_000)
-    d, truth = bf.generated(seed, "height", res=24, height_res=8, views=2)
-    start_dict, _ = bf.generated(seed, "height", res=24, height_res=8, views=2,
+    # one or two lights: the CLI and the API each load the file, and Mitsuba
+    # 3.9.1 orders three or more area lights differently from one load to the
+    # next (other noise, another fit: seed 934 failed so; docs/field-notes.md)
+    lights = 1 + seed % 2
+    d, truth = bf.generated(seed, "height", res=24, height_res=8, views=2, lights=lights)
+    start_dict, _ = bf.generated(seed, "height", res=24, height_res=8, views=2, lights=lights,
                                  texture=bf.flat_texture("height", 8))
     truth_scene = mi.load_dict(d, optimize=False)
     targets = bf.render_targets(truth_scene, spp=64)[:2]
