@@ -109,8 +109,13 @@ def test_gradient_of_every_view_reaches_three_channel_maps(kind, backend):
     eps = 1e-3
     fd = (obj.evaluate((x + eps * d).astype(np.float32), 1, grad=False)[0]
           - obj.evaluate((x - eps * d).astype(np.float32), 1, grad=False)[0]) / (2 * eps)
-    # without the fix these three failed (61-92 % off on one run)
-    assert abs(np.sum(g * d) - fd) <= 0.02 * abs(fd), (kind, backend, seed, np.sum(g * d), fd)
+    # Measured against the sum of |g_i d_i| (the directional derivative's
+    # size without cancellation; relative to |fd| a direction nearly across the
+    # gradient failed at 2 %: seed 5364, fd 1.5e-6, 26 % off, 1e-4 of that
+    # sum): at most 1e-4 of it over 6 seeds x 3 cases; without the fix
+    # 7e-3 to 0.18 (9 cases, 3 seeds)
+    gd, size = np.sum(g * d), np.sum(np.abs(g * d))
+    assert abs(gd - fd) <= 2e-3 * size, (kind, backend, seed, gd, fd, size)
 
 
 def test_parametrisation_adjoint_and_smoothness_gradient():
