@@ -11,7 +11,8 @@ from mitsuba_plugins import ReliefError
 
 
 
-_AOVS = ("normal", "uv", "shape_index")
+_AOVS = ("normal", "uv", "shape_index")       # computed when first read
+_FIELDS = ("color", "depth", "lit", "stencil")
 
 
 class Frame:
@@ -44,7 +45,7 @@ class Frame:
     def __init__(self, color, depth, normal=None, uv=None, shape_index=None, lit=None, stencil=None,
                  *, aovs=None):
         self.color, self.depth, self.lit, self.stencil = color, depth, lit, stencil
-        self._aovs = {"normal": normal, "uv": uv, "shape_index": shape_index}
+        self._aovs = dict(zip(_AOVS, (normal, uv, shape_index)))
         self._make_aovs = aovs      # () -> (normal, uv, shape_index), called once, when first read
 
     def _aov(self, name):
@@ -66,19 +67,19 @@ class Frame:
             if k in _AOVS:
                 out._aov(k)
                 out._aovs[k] = v
-            elif k in ("color", "depth", "lit", "stencil"):
+            elif k in _FIELDS:
                 setattr(out, k, v)
             else:
                 raise ReliefError(f"raster.Frame.replace: no field {k!r}")
         return out
 
     def __repr__(self):
-        shapes = {k: getattr(getattr(self, k, None), "shape", None) for k in ("color", "depth", "lit", "stencil")}
+        shapes = {k: getattr(getattr(self, k), "shape", None) for k in _FIELDS}
         return f"Frame({', '.join(f'{k}={v}' for k, v in shapes.items() if v is not None)})"
 
     def numpy(self) -> dict:
-        return {k: np.asarray(getattr(self, k)) for k in ("color", "depth", "normal", "uv", "shape_index",
-                                                           "lit", "stencil") if getattr(self, k) is not None}
+        return {k: np.asarray(getattr(self, k)) for k in ("color", "depth", *_AOVS, "lit", "stencil")
+                if getattr(self, k) is not None}
 
 
 def check_variant():
