@@ -11,12 +11,14 @@
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 
 import drjit as dr
 import mitsuba as mi
 
 from mitsuba_plugins import ReliefError
+from mitsuba_plugins.tracing import collector_paused
 
 from .core import antialias as _antialias
 from .core import rasterize
@@ -36,6 +38,20 @@ from .transparency import composite as _transparency
 __all__ = ["Frame", "render"]
 
 
+def _traced_whole(render_fn):
+    """``render_fn`` with no Mitsuba object freed while its kernels are traced
+    (a Dr.Jit 1.5 abort: mitsuba_plugins.tracing) and its frame evaluated
+    before it returns, so that no kernel mixes calls traced in two renders."""
+    @functools.wraps(render_fn)
+    def render(*args, **kwargs):
+        with collector_paused():
+            frame = render_fn(*args, **kwargs)
+            dr.eval(frame.color, frame.depth)
+        return frame
+    return render
+
+
+@_traced_whole
 def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None,
            phong: "_shading.Phong | None" = None, xtoon: "_shading.XToon | None" = None,
            visibility=None, texture_filter: str = "mitsuba", priority: dict | None = None,
