@@ -49,5 +49,27 @@ def zeros(dtype):
 
 
 def emitter_ptr(emitter):
-    """``mi.EmitterPtr(emitter)``; scalar variants store the emitter itself."""
-    return mi.EmitterPtr(emitter) if hasattr(mi, "EmitterPtr") else emitter
+    """``mi.EmitterPtr(emitter)``; scalar variants store the emitter itself.
+    Decided by the active variant: ``mi.EmitterPtr`` stays an attribute of
+    ``mitsuba`` after a switch from a JIT variant to a scalar one, where it
+    refuses the scalar emitter."""
+    return mi.EmitterPtr(emitter) if dr.is_jit_v(mi.Float) else emitter
+
+
+def float_param(value: float, opaque: bool = True):
+    """A Float a plugin exposes through ``traverse``. ``SceneParameters``
+    writes a new value into the object it was given (``mi.set_property``),
+    which must be a nanobind object: in scalar variants ``mi.Float`` is a
+    Python float, so there the parameter is a one-element array (float32, as
+    the built-ins store it). Read it in kernels with :func:`float_value`.
+    ``opaque``: a literal would be baked into (and recompile) every kernel."""
+    if dr.is_jit_v(mi.Float):
+        return dr.opaque(mi.Float, value) if opaque else mi.Float(value)
+    return dr.scalar.Array1f(value)
+
+
+def float_value(param):
+    """The value kernels compute with: the parameter itself in JIT variants
+    (its AD graph included), a Python float in scalar ones. Read at each
+    call, so a value written by ``SceneParameters`` takes effect at once."""
+    return param if dr.is_jit_v(mi.Float) else float(param[0])

@@ -61,7 +61,8 @@ def read_image(props: mi.Properties, plugin: str):
     if "bitmap" in props:
         bmp = props["bitmap"]
         if not isinstance(bmp, mi.Bitmap):
-            raise fail(plugin, "bitmap", "an mi.Bitmap", type(bmp).__name__)
+            plain = isinstance(bmp, (str, int, float))
+            raise fail(plugin, "bitmap", "an mi.Bitmap", bmp if plain else type(bmp).__name__, typed=plain)
         param = "bitmap"
     elif "filename" in props:
         bmp = load_bitmap(props["filename"], plugin, "filename")

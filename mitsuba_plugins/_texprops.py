@@ -60,7 +60,7 @@ def named_texture(props: mi.Properties, name: str, plugin: str, counts, what: st
         return bitmap_texture_from_file(value, plugin, name, counts, what)
     if isinstance(value, mi.Texture):
         return check_channels(value, plugin, name, counts, what)
-    raise _props.fail(plugin, name, what + " (a texture or an image file name)", value)
+    raise _props.fail(plugin, name, what + " (a texture or an image file name)", value, typed=True)
 
 
 def nested_texture(props: mi.Properties, plugin: str, param: str, counts, what: str,
@@ -75,8 +75,6 @@ def nested_texture(props: mi.Properties, plugin: str, param: str, counts, what: 
                           given)
     if has_file:
         value = props[filename_param]
-        if not isinstance(value, str):
-            raise _props.fail(plugin, filename_param, "an image file name", value)
         return bitmap_texture_from_file(value, plugin, filename_param, counts, what), filename_param
     if not found:
         raise _props.fail(plugin, param, f"{what}: a nested texture (any name) or '{filename_param}'")

@@ -7,6 +7,7 @@ import drjit as dr
 import mitsuba as mi
 
 from . import _props, _texprops
+from ._any_variant import float_param, float_value
 from ._registry import plugin
 from .tangent_frame import (flip_invalid, frame_around, perturbed_bsdf_base, safe_normalize,
                             surface_tangents)
@@ -86,9 +87,9 @@ def _build():
                 tex, self.texture_param = _texprops.nested_texture(
                     props, NAME, "tilt", (3,), "an RGB tilt map")
             self.texture = tex
-            self.scale = mi.Float(float(props.get("scale", 1.0)))
-            self.flip_normals = bool(props.get("flip_invalid_normals", True))
-            self.use_shadowing = bool(props.get("use_shadowing_function", True))
+            self.scale = float_param(_props.number(props, "scale", 1.0, NAME), opaque=False)
+            self.flip_normals = _props.boolean(props, "flip_invalid_normals", True, NAME)
+            self.use_shadowing = _props.boolean(props, "use_shadowing_function", True, NAME)
             self.has_gradient = True
             if self.mode == "height":
                 self.has_gradient = self._check_gradient()
@@ -125,7 +126,7 @@ def _build():
             n0 = si.sh_frame.n
             if not self.has_gradient:
                 return mi.Vector3f(0.0, 0.0, 1.0)
-            g = self.scale * self.texture.eval_1_grad(si, active)
+            g = float_value(self.scale) * self.texture.eval_1_grad(si, active)
             # Blinn 1978: displace p along n by h; tangents gain n dh/du.
             dp_du = dr.fma(n0, g.x - dr.dot(n0, si.dp_du), si.dp_du)
             dp_dv = dr.fma(n0, g.y - dr.dot(n0, si.dp_dv), si.dp_dv)
@@ -136,8 +137,9 @@ def _build():
         def _tilt_normal(self, si, active):
             rgb = self.texture.eval_3(si, active)
             # Lecture: n̄ = n + r s + g t, r and g mapped from [0, 1] to [-1, 1].
-            r = self.scale * dr.fma(rgb.x, 2.0, -1.0)
-            g = self.scale * dr.fma(rgb.y, 2.0, -1.0)
+            scale = float_value(self.scale)
+            r = scale * dr.fma(rgb.x, 2.0, -1.0)
+            g = scale * dr.fma(rgb.y, 2.0, -1.0)
             s, t = surface_tangents(si)
             n_bar = si.sh_frame.n + r * s + g * t
             return si.to_local(dr.normalize(n_bar)), s

@@ -54,11 +54,11 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ._props import fail, load_bitmap
+from ._props import fail, load_bitmap, number
 from ._registry import plugin
 from ._setup import ReliefError
 from . import _infinite as inf
-from ._any_variant import emitter_ptr, fetch, flat_types, zeros
+from ._any_variant import emitter_ptr, fetch, flat_types, float_param, float_value, zeros
 from . import envmap_convert as ec
 from .envmap import _spectral_bilinear
 
@@ -84,7 +84,9 @@ def read_faces(props: mi.Properties) -> np.ndarray:
     faces = []
     for k in ec.FACES:
         v = props[k]
-        bmp = v if isinstance(v, mi.Bitmap) else load_bitmap(str(v), NAME, k)
+        if not isinstance(v, (mi.Bitmap, str)):
+            raise fail(NAME, k, "a file name string or an mi.Bitmap", v, typed=True)
+        bmp = v if isinstance(v, mi.Bitmap) else load_bitmap(v, NAME, k)
         img = inf.bitmap_to_rgb(bmp, NAME, k)
         if img.shape[0] != img.shape[1]:
             raise fail(NAME, k, "a square face image", f"{img.shape[1]} x {img.shape[0]} pixels")
@@ -114,12 +116,7 @@ def _build():
             faces = read_faces(props)
             self.m_filename = props["filename"] if "filename" in props else None
             self.m_data = mi.TensorXf(np.ascontiguousarray(inf.encode_pixels(faces)))
-            scale = props.get("scale", 1.0)
-            try:
-                scale = float(scale)
-            except (TypeError, ValueError):
-                raise fail(NAME, "scale", "a number", scale) from None
-            self.m_scale = dr.opaque(mi.Float, scale)
+            self.m_scale = float_param(number(props, "scale", 1.0, NAME))
             self.m_to_world = mi.AffineTransform4f(self.world_transform())
             self.m_d65 = mi.Texture.D65(1.0)
             self.m_flags = mi.EmitterFlags.Infinite | mi.EmitterFlags.SpatiallyVarying
@@ -192,11 +189,11 @@ def _build():
             v11 = fetch(arr_t, self.m_padded, i00 + m + 1, active)
             if mi.is_spectral:
                 return _spectral_bilinear((v00, v01, v10, v11), mi.Point2f(fx, fy), wavelengths, active,
-                                          self.m_scale, self.m_d65 if include_whitepoint else None)
+                                          float_value(self.m_scale), self.m_d65 if include_whitepoint else None)
             v = dr.lerp(dr.lerp(v00, v01, fx), dr.lerp(v10, v11, fx), fy)
             if mi.is_monochromatic:
-                return mi.UnpolarizedSpectrum(v.x) * self.m_scale
-            return mi.UnpolarizedSpectrum(v.x, v.y, v.z) * self.m_scale
+                return mi.UnpolarizedSpectrum(v.x) * float_value(self.m_scale)
+            return mi.UnpolarizedSpectrum(v.x, v.y, v.z) * float_value(self.m_scale)
 
         def _eval_dir(self, d_local, wavelengths, active, include_whitepoint=True):
             face, s, t = self._face_st(d_local)
@@ -292,6 +289,6 @@ def _build():
 
         def to_string(self):
             src = f'  filename = "{self.m_filename}",\n' if self.m_filename else ""
-            return f"ReliefCubemap[\n{src}  face_size = {self.m_n},\n  scale = {self.m_scale}\n]"
+            return f"ReliefCubemap[\n{src}  face_size = {self.m_n},\n  scale = {float_value(self.m_scale)}\n]"
 
     return ReliefCubemap

@@ -6,7 +6,7 @@ import drjit as dr
 import mitsuba as mi
 
 from . import _props
-from ._any_variant import mask_not
+from ._any_variant import float_param, float_value, mask_not
 from ._registry import plugin
 from ._setup import ReliefError
 
@@ -102,8 +102,7 @@ def _build():
                 raise ReliefError(f"{NAME}: polarised variants are not supported (variant {mi.variant()})")
             int_ior = _props.ior(props, "int_ior", "bk7", NAME)
             ext_ior = _props.ior(props, "ext_ior", "air", NAME)
-            # opaque: a literal would be baked into (and recompile) every kernel
-            self.m_eta = dr.opaque(mi.Float, int_ior / ext_ior)
+            self.m_eta = float_param(int_ior / ext_ior)
             self.m_specular_reflectance = (
                 _props.texture(props, "specular_reflectance", NAME)
                 if "specular_reflectance" in props else None)
@@ -148,7 +147,7 @@ def _build():
                 return bs, mi.Spectrum(0.0)
 
             cos_theta_i = mi.Frame3f.cos_theta(si.wi)
-            r_i, cos_theta_t, eta_it, eta_ti = fresnel_dielectric(cos_theta_i, self.m_eta)
+            r_i, cos_theta_t, eta_it, eta_ti = fresnel_dielectric(cos_theta_i, float_value(self.m_eta))
             t_i = 1.0 - r_i
 
             if has_r and has_t:
@@ -200,6 +199,6 @@ def _build():
             return mi.Spectrum(0.0), mi.Float(0.0)
 
         def to_string(self):
-            return f"ReliefDielectric[eta={self.m_eta}]"
+            return f"ReliefDielectric[eta={float_value(self.m_eta)}]"
 
     return ReliefDielectric

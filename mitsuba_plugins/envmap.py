@@ -52,7 +52,8 @@ import numpy as np
 from ._registry import plugin
 from ._setup import ReliefError
 from . import _infinite as inf
-from ._any_variant import EPSILON, emitter_ptr, flat_types, zeros
+from ._any_variant import EPSILON, emitter_ptr, flat_types, float_param, float_value, zeros
+from ._props import boolean, number
 from ._infinite import attach_scene  # noqa: F401  (public: mitsuba_plugins.envmap.attach_scene)
 
 NAME = "relief_envmap"
@@ -117,13 +118,8 @@ def _build():
             store[:, 1:w + 1] = enc
             store[:, 0], store[:, w + 1] = enc[:, w - 1], enc[:, 0]
             self.m_data = mi.TensorXf(store)
-            scale = props.get("scale", 1.0)
-            try:
-                scale = float(scale)
-            except (TypeError, ValueError):
-                raise inf.fail(NAME, "scale", "a number", scale) from None
-            self.m_scale = dr.opaque(mi.Float, scale)
-            self.m_mis = bool(props.get("mis_compensation", False))
+            self.m_scale = float_param(number(props, "scale", 1.0, NAME))
+            self.m_mis = boolean(props, "mis_compensation", False, NAME)
             self.m_to_world = mi.AffineTransform4f(self.world_transform())
             self.m_d65 = mi.Texture.D65(1.0)
             self.m_flags = mi.EmitterFlags.Infinite | mi.EmitterFlags.SpatiallyVarying
@@ -177,12 +173,12 @@ def _build():
             if not mi.is_spectral:
                 val = self.m_tex.eval(pos, active)
                 if mi.is_monochromatic:
-                    return mi.UnpolarizedSpectrum(val[0]) * self.m_scale
-                return mi.UnpolarizedSpectrum(val[0], val[1], val[2]) * self.m_scale
+                    return mi.UnpolarizedSpectrum(val[0]) * float_value(self.m_scale)
+                return mi.UnpolarizedSpectrum(val[0], val[1], val[2]) * float_value(self.m_scale)
             corners = self.m_tex.eval_fetch(pos, active)
             pos_f = dr.fma(pos, mi.Point2f(w + 2.0, float(h)), -0.5)
             w1 = pos_f - dr.floor(pos_f)
-            return _spectral_bilinear(corners, w1, wavelengths, active, self.m_scale,
+            return _spectral_bilinear(corners, w1, wavelengths, active, float_value(self.m_scale),
                                       self.m_d65 if include_whitepoint else None)
 
         def eval(self, si, active=True):
@@ -264,7 +260,7 @@ def _build():
         def to_string(self):
             w, h = self.m_res
             src = f'  filename = "{self.m_filename}",\n' if self.m_filename else ""
-            return f"ReliefEnvmap[\n{src}  res = [{w}, {h}],\n  scale = {self.m_scale}\n]"
+            return f"ReliefEnvmap[\n{src}  res = [{w}, {h}],\n  scale = {float_value(self.m_scale)}\n]"
 
     return ReliefEnvmap
 

@@ -13,17 +13,6 @@ MODES = ("interpolated", "filtered")
 _ALL_COMPONENTS = 0xFFFFFFFF     # BSDFContext.component when no component is singled out
 
 
-def _checked_texture(props, name, default, lo=None, hi=None):
-    """A texture parameter; a constant given as a number must lie in [lo, hi]
-    (textures are clamped at lookup instead, as ``mask`` clamps its opacity)."""
-    if name in props and isinstance(props[name], (int, float)):
-        v = float(props[name])
-        if (lo is not None and not v >= lo) or (hi is not None and not v <= hi):
-            rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
-            raise _props.fail(NAME, name, f"a value in {rng}", v)
-    return _props.texture(props, name, NAME, default=default)
-
-
 @plugin("bsdf", NAME)
 def _build():
     F = mi.BSDFFlags
@@ -48,8 +37,9 @@ def _build():
            - |exposed|, |differentiable|, |discontinuous|
          * - filter
            - |spectrum| or |texture|
-           - Ot, the transparency colour (filtered mode only); values are
-             clamped to >= 0 (Default: 1.0)
+           - Ot, the transparency colour (filtered mode only) in [0, 1]; a
+             number or RGB value outside is an error, texture values are
+             clamped (Default: 1.0)
            - |exposed|, |differentiable|
 
         I2, the light from behind, passes straight through as a null
@@ -64,8 +54,12 @@ def _build():
             self.m_nested = _props.nested_bsdf(props, NAME)
             self.m_mode = _props.choice(props, "mode", MODES, "interpolated", NAME)
             self.m_filtered = self.m_mode == "filtered"
-            self.m_transmission = _checked_texture(props, "transmission", 0.5, 0.0, 1.0)
-            self.m_filter = _checked_texture(props, "filter", 1.0, 0.0)
+            # Constants outside [0, 1] are errors, textures are clamped at
+            # lookup (as mask clamps its opacity). A filter above 1 would add
+            # light, and Mitsuba's <rgb> for a BSDF colour is a reflectance in
+            # [0, 1]: the number and the RGB form of 'filter' say the same.
+            self.m_transmission = _props.texture(props, "transmission", NAME, 0.5, 0.0, 1.0)
+            self.m_filter = _props.texture(props, "filter", NAME, 1.0, 0.0, 1.0)
             nested = [self.m_nested.flags(i) for i in range(self.m_nested.component_count())]
             null = F.Null | F.FrontSide | F.BackSide
             # The straight-through component goes last, as in mask.
@@ -87,7 +81,7 @@ def _build():
             """(kt, weight of I1, weight of I2 as a spectrum, probability of the null lobe)."""
             kt = self._kt(si, active)
             if self.m_filtered:
-                ot = dr.maximum(self.m_filter.eval(si, active), 0.0)
+                ot = dr.clip(self.m_filter.eval(si, active), 0.0, 1.0)
                 w_null = kt * ot
                 m = kt * dr.max(ot)
                 p_null = m / (1.0 + m)

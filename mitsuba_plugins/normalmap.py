@@ -54,8 +54,8 @@ def _build():
             self.init_nested(_props.nested_bsdf(props, NAME))
             self.normalmap = _texprops.named_texture(props, "normalmap", NAME, (3,),
                                                      "an RGB normal map")
-            self.flip_normals = bool(props.get("flip_invalid_normals", True))
-            self.use_shadowing = bool(props.get("use_shadowing_function", True))
+            self.flip_normals = _props.boolean(props, "flip_invalid_normals", True, NAME)
+            self.use_shadowing = _props.boolean(props, "use_shadowing_function", True, NAME)
 
         def local_frame(self, si, active):
             # Mitsuba's tangent-space convention: n = 2 rgb - 1 in si.sh_frame.

@@ -181,11 +181,22 @@ def test_transmission_texture_is_clamped_to_unit_range():
     assert np.abs(a - ref).max() <= 1e-6
 
 
+def test_filter_texture_is_clamped_to_unit_range():
+    # A constant Ot above 1 is an error (as Mitsuba refuses an RGB reflectance
+    # above 1), so a texture above 1 passes at most all of the light, like null.
+    si = dr.zeros(mi.SurfaceInteraction3f, 1)
+    over = mi.load_dict({"type": "relief_filter", "mode": "filtered", "transmission": 1.0,
+                         "filter": {"type": "uniform", "value": 1.5}, "bsdf": _diffuse([0, 0, 0])})
+    ref = mi.load_dict({"type": "null"})
+    assert np.allclose(np.array(over.eval_null_transmission(si)), np.array(ref.eval_null_transmission(si)))
+
+
 @pytest.mark.parametrize("props, match", [
     ({"mode": "additive"}, "mode.*'interpolated', 'filtered'"),
     ({"transmission": 1.5}, r"transmission.*\[0.0, 1.0\]"),
     ({"transmission": -0.1}, r"transmission.*\[0.0, 1.0\]"),
-    ({"filter": -1.0}, "filter.*>= 0"),
+    ({"filter": -1.0}, r"filter.*\[0.0, 1.0\], got -1$"),
+    ({"filter": 1.5}, r"filter.*\[0.0, 1.0\], got 1.5$"),
 ])
 def test_bad_parameters_are_clear_errors(props, match):
     with pytest.raises(RuntimeError, match=f"relief_filter.*{match}"):
