@@ -11,12 +11,13 @@ def add_parser(sub):
 
 
 def run(args):
-    import mitsuba_plugins
+    import inverse
     import scenes
     from scenes.export import export_xml
     if args.name is None:
         print("\n".join(scenes.names()))
         return 0
-    mitsuba_plugins.register(args.variant)
+    # relief's plugins and inverse's relief_specular, which the glass scene names
+    inverse.register(args.variant)
     for path in export_xml(scenes.build(args.name), args.output or f"out/{args.name}.xml"):
         print(path)

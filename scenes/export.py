@@ -2,6 +2,7 @@
 beside it), so the procedural scenes are also available as XML."""
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 
@@ -9,29 +10,28 @@ import mitsuba as mi
 import numpy as np
 
 
-def _externalize(node, folder: str, prefix: str, written: list):
+def _externalize(node, folder: str, prefix: str, pending: list):
     """Copy of the dict with every mi.Bitmap replaced by an EXR file reference
-    and generated PLY meshes copied beside the XML."""
+    and generated PLY meshes referenced beside the XML; ``pending`` gets
+    (path, writer(tmp)) for each of those files, written once the XML text
+    exists (so a scene that cannot be written leaves no file)."""
     if isinstance(node, dict):
         out = {}
         for key, value in node.items():
             if key == "filename" and node.get("type") == "ply" and os.path.isabs(value):
                 # generated meshes (scenes.displacement) travel with the XML
                 name = f"{prefix}ply".replace("/", "_")
-                path = os.path.join(folder, "meshes", name)
-                os.makedirs(os.path.dirname(path), exist_ok=True)
-                shutil.copyfile(value, path)
-                written.append(path)
+                pending.append((os.path.join(folder, "meshes", name),
+                                lambda tmp, src=value: shutil.copyfile(src, tmp)))
                 out[key] = os.path.join("meshes", name)
             elif isinstance(value, mi.Bitmap):
                 from mitsuba_plugins.imageio import write_exr
                 name = f"{prefix}{key}.exr".replace("/", "_")
-                path = os.path.join(folder, "textures", name)
-                write_exr(path, np.array(value))
-                written.append(path)
+                pending.append((os.path.join(folder, "textures", name),
+                                lambda tmp, px=np.array(value): write_exr(tmp, px)))
                 out["filename" if key == "bitmap" else key] = os.path.join("textures", name)
             else:
-                out[key] = _externalize(value, folder, f"{prefix}{key}.", written)
+                out[key] = _externalize(value, folder, f"{prefix}{key}.", pending)
         return out
     return node
 
@@ -45,6 +45,8 @@ _MARK = "relief_python_plugin"
 
 def _stand_in(node):
     from mitsuba_plugins import _registry, plugin_names
+    # inverse's relief_specular (the glass scene's integrator) is declared on import
+    import inverse  # noqa: F401
     if isinstance(node, dict):
         out = {k: _stand_in(v) for k, v in node.items()}
         if out.get("type") in plugin_names():
@@ -75,14 +77,40 @@ def _restore_python_plugins(xml: str) -> str:
 
 
 def export_xml(scene_dict: dict, path: str) -> list[str]:
-    """Write ``scene_dict`` to ``path`` (XML) plus its textures; returns the files written."""
+    """Write ``scene_dict`` to ``path`` (XML) plus its textures; returns the
+    files written. If any of them cannot be written, none is (each goes to
+    a temporary file, all renamed at the end) and the folders it made go."""
     from mitsuba_plugins.imageio import atomic_path
     folder = os.path.dirname(os.path.abspath(path))
-    written: list[str] = []
-    d = _stand_in(_externalize(scene_dict, folder, "", written))
+    pending: list = []
+    d = _stand_in(_externalize(scene_dict, folder, "", pending))
     state = mi.parser.parse_dict(mi.parser.ParserConfig(mi.variant()), d)
     text = _restore_python_plugins(mi.parser.write_string(state))
-    with atomic_path(path) as tmp:
+
+    def write_xml(tmp):
         with open(tmp, "w") as f:
             f.write(text)
-    return written + [path]
+    textures = [p for p, _ in pending]
+    # the stack renames in reverse: the XML, first in, lands last
+    pending.insert(0, (os.path.abspath(path), write_xml))
+    made = _missing_folders([os.path.dirname(p) for p, _ in pending])
+    try:
+        with contextlib.ExitStack() as stack:
+            for p, write in pending:
+                write(stack.enter_context(atomic_path(p)))
+    except BaseException:
+        for f in sorted(made, key=len, reverse=True):
+            with contextlib.suppress(OSError):
+                os.rmdir(f)
+        raise
+    return textures + [path]
+
+
+def _missing_folders(folders) -> set[str]:
+    """The folders, and their parents, that do not exist yet."""
+    out = set()
+    for f in folders:
+        while f and not os.path.exists(f):
+            out.add(f)
+            f = os.path.dirname(f)
+    return out

@@ -1,5 +1,9 @@
 """Scene builders written as XML load back into the same scene (Mitsuba's own
 XML parser against its dict loader)."""
+import os
+import subprocess
+import sys
+
 import mitsuba as mi
 import numpy as np
 import pytest
@@ -36,3 +40,39 @@ def test_xml_export_keeps_traverse_keys(tmp_path, name):
     export_xml(scenes.build(name), str(tmp_path / "s.xml"))
     xml_keys = set(mi.traverse(mi.load_file(str(tmp_path / "s.xml"))).keys())
     assert xml_keys == set(mi.traverse(mi.load_dict(scenes.build(name))).keys())
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def test_cli_writes_glass_in_a_fresh_process_and_it_renders_like_the_dict(tmp_path):
+    """`relief scene glass` where nothing imported inverse before (its
+    relief_specular integrator was unknown to the XML writer there)."""
+    out = tmp_path / "glass.xml"
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    r = subprocess.run([sys.executable, "-c", "import sys; from relief.cli import main; sys.exit(main(sys.argv[1:]))",
+                        "scene", "glass", "-o", str(out)], cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == [str(tmp_path / "textures" / "env.bitmap.exr"), str(out)]
+    assert 'integrator type="relief_specular"' in out.read_text()
+    a = np.array(mi.render(mi.load_dict(scenes.build("glass")), spp=2, seed=3))
+    b = np.array(mi.render(mi.load_file(str(out)), spp=2, seed=3))
+    assert a.max() > 0
+    assert np.abs(a - b).mean() <= 1e-6 * a.max()
+
+
+def test_a_failing_export_leaves_nothing(tmp_path, monkeypatch):
+    d = scenes.build("glass", res=8, spp=1)
+    unknown = dict(d, integrator={"type": "no_such_integrator"})
+    with pytest.raises(RuntimeError, match="no_such_integrator"):
+        export_xml(unknown, str(tmp_path / "a" / "glass.xml"))
+    # a texture that fails to write takes the XML and the folders with it
+    from mitsuba_plugins import imageio
+
+    def fail(path, img):
+        raise OSError("disk full")
+    monkeypatch.setattr(imageio, "write_exr", fail)
+    with pytest.raises(OSError, match="disk full"):
+        export_xml(d, str(tmp_path / "b" / "glass.xml"))
+    assert os.listdir(tmp_path) == []
