@@ -5,11 +5,26 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import secrets
+import stat
 
 import numpy as np
 
 from mitsuba_plugins import ReliefError
+
+
+def _create_beside(folder: str, suffix: str) -> str:
+    """A new empty file in ``folder`` created with mode 0666, which the umask
+    then reduces as for a plain ``open(path, "w")``; ``tempfile.mkstemp``
+    creates 0600, which ``os.replace`` would carry onto every output."""
+    for _ in range(100):
+        tmp = os.path.join(folder, f".tmp-{secrets.token_hex(6)}{suffix}")
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except FileExistsError:
+            continue
+        return tmp
+    raise FileExistsError(f"{folder}: no free temporary file name")
 
 
 @contextlib.contextmanager
@@ -19,10 +34,12 @@ def atomic_path(path: str, suffix: str | None = None):
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     suffix = suffix if suffix is not None else os.path.splitext(path)[1]
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
-    os.close(fd)
+    tmp = _create_beside(folder, suffix)
     try:
         yield tmp
+        with contextlib.suppress(FileNotFoundError):
+            # overwriting keeps the old file's mode, as open(path, "w") would
+            os.chmod(tmp, stat.S_IMODE(os.stat(path).st_mode))
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
