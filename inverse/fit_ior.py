@@ -49,7 +49,7 @@ _DEFAULT_XTOL = {"scan": 1e-3, "lm": 1e-4, "bfgs": 1e-4, "adam": 1e-4}
 _ETA_RANGE = (0.05, 10.0)      # proposals outside are clipped (an eta <= 0 is no material)
 
 
-def _validate(scene, target, param, init, method, spp, checkpoint_every, checkpoint, resume):
+def _validate(scene, target, param, init, method, checkpoint_every, checkpoint, resume):
     import drjit as dr
     import mitsuba as mi
     from .jax_bridge import check_param, param_size
@@ -70,10 +70,39 @@ def _validate(scene, target, param, init, method, spp, checkpoint_every, checkpo
         raise ReliefError(f"fit_ior: init: expected a number, got {init!r}") from None
     if not (math.isfinite(init) and init > 0):
         raise ReliefError(f"fit_ior: init: expected an eta > 0, got {init!r}")
-    if spp is not None and int(spp) < 0:
-        raise ReliefError(f"fit_ior: spp: expected a positive integer, got {spp!r}")
     check_checkpoint_args("fit_ior", checkpoint, checkpoint_every, resume)
     return target, init
+
+
+def _integer(name, v, lo, hi=None):
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo or (hi is not None and v > hi):
+        where = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ReliefError(f"fit_ior: {name}: expected an integer {where}, got {v!r}")
+
+
+def _positive(name, v, strict=True):
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        x = math.nan
+    if not (math.isfinite(x) and (x > 0 if strict else x >= 0)):
+        raise ReliefError(f"fit_ior: {name}: expected a finite number {'>' if strict else '>='} 0, got {v!r}")
+
+
+def _validate_numbers(spp, seed, max_steps, rtol, atol, xtol, patience, lr, max_depth):
+    """Numeric settings, before anything renders: a bad one would otherwise
+    fail after renders (xtol in scipy, lr in Adam) or not at all (max_steps 0)."""
+    _integer("spp", 0 if spp is None else spp, 0)
+    _integer("seed", seed, 0, 2 ** 32 - 1)    # Mitsuba's UInt32 seed
+    if max_steps is not None:
+        _integer("max_steps", max_steps, 1)
+    _integer("patience", patience, 0)
+    _integer("max_depth", max_depth, 1)
+    for name, v in (("rtol", rtol), ("atol", atol)):
+        _positive(name, v, strict=False)
+    if xtol is not None:
+        _positive("xtol", xtol)
+    _positive("lr", lr)
 
 
 def _fingerprint(target, param, method, init, seed, spp, extra):
@@ -140,7 +169,9 @@ def fit_ior(scene, target, param, *, init, method="scan", spp=0, seed=0, max_ste
     or ``budget`` (see the module docstring). Bad input raises
     :class:`ReliefError` before anything is rendered.
     """
-    target, init = _validate(scene, target, param, init, method, spp, checkpoint_every, checkpoint, resume)
+    _validate_numbers(spp, seed, max_steps, rtol, atol, xtol, patience, lr, max_depth)
+    spp = int(spp or 0)
+    target, init = _validate(scene, target, param, init, method, checkpoint_every, checkpoint, resume)
     bounds, scan, pyramid = _validate_scan(bounds, scan, pyramid, init)
     from .jax_bridge import DrJitRenderer
 

@@ -26,6 +26,7 @@ none for a point light's ``position``).  Progress with tqdm, checkpoints (.npz, 
 from __future__ import annotations
 
 import hashlib
+import math
 import time
 
 import drjit as dr
@@ -140,9 +141,13 @@ def fit_scene(scene, targets, params: dict, *, iterations: int = 100, lr: float 
     if not isinstance(params, dict) or not params:
         raise ReliefError("fit_scene: params: expected a dict {mi.traverse key: 'value' | 'translate' | "
                           "('rotate', axis) | ('vertex', i)}")
-    for name, v, lo in (("iterations", iterations, 0), ("checkpoint_every", checkpoint_every, 0)):
-        if not isinstance(v, (int, np.integer)) or v < lo:
+    for name, v, lo in (("iterations", iterations, 1), ("spp", spp, 1), ("checkpoint_every", checkpoint_every, 0)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
             raise ReliefError(f"fit_scene: {name}: expected an integer >= {lo}, got {v!r}")
+    if math.isqrt(int(spp)) ** 2 != spp:
+        raise ReliefError(f"fit_scene: spp: expected a square (1, 4, 9, ...), got {spp!r}")
+    if not (isinstance(lr, (int, float, np.number)) and not isinstance(lr, bool) and math.isfinite(lr) and lr > 0):
+        raise ReliefError(f"fit_scene: lr: expected a finite number > 0, got {lr!r}")
     if (checkpoint_every or resume) and not checkpoint:
         raise ReliefError("fit_scene: checkpoint: a checkpoint path is needed for checkpoint_every/resume")
     imgs = _targets(scene, targets)

@@ -84,6 +84,8 @@ def run(args):
     import scenes
     from mitsuba_plugins.imageio import write_image
     from scenes.export import export_xml
+    from .option_checks import integer
+    integer(args, "spp", 1)
     mitsuba_plugins.register(args.variant)
     t0 = time.time()
     scene_dict = scenes.build("default")

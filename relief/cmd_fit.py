@@ -43,7 +43,7 @@ def add_common_args(p, default_outdir: str):
                    help="target image (EXR, or PNG/JPEG taken as sRGB); one per sensor where a fit allows several")
     p.add_argument("--param", required=True, metavar="KEY", help="mi.traverse key of the parameter to fit")
     p.add_argument("-o", "--outdir", default=default_outdir, help=f"output folder (default {default_outdir})")
-    p.add_argument("--spp", type=int, default=0, help="samples per pixel of every render (default: the scene's sampler count; "
+    p.add_argument("--spp", type=int, default=None, help="samples per pixel of every render (default: the scene's sampler count; "
                    "fit ior's scan: four times it)")
     p.add_argument("--seed", type=int, default=0, help="the fixed seed of every render (default 0)")
     p.add_argument("--max-steps", type=int, default=None, help="steps at most")
@@ -52,6 +52,15 @@ def add_common_args(p, default_outdir: str):
     p.add_argument("--checkpoint", default=None, metavar="PATH",
                    help="checkpoint file (default OUTDIR/checkpoint.npz)")
     p.add_argument("--resume", action="store_true", help="continue the fit from its checkpoint")
+
+
+def check_common_numbers(args):
+    """The numeric options every fit shares, before anything is loaded."""
+    from .option_checks import integer, seed_option
+    integer(args, "spp", 1)
+    seed_option(args)
+    integer(args, "max_steps", 1)
+    integer(args, "checkpoint_every", 0)
 
 
 def load_fit_scene(args):
@@ -139,21 +148,46 @@ def add_ior_parser(kinds):
     p.set_defaults(func=run_ior)
 
 
+def _check_ior_numbers(args):
+    from .option_checks import bounds, integer, number
+    check_common_numbers(args)
+    for dest in ("init", "xtol", "lr"):
+        number(args, dest, 0, strict=True)
+    bounds(args)
+    integer(args, "max_depth", 1)
+
+
+def loss_at_value(result, target):
+    """The loss at ``result.value``: the step that evaluated it (the method's
+    own loss; scan's is the decorrelated error), else the mean squared error
+    of the render there (Adam's value is the step after its last render)."""
+    import numpy as np
+    for h in reversed(result.history):
+        if h["value"] == result.value:
+            return float(h["loss"])
+    if result.final_image is None:
+        return None
+    return float(np.mean((np.asarray(result.final_image, np.float64) - np.asarray(target, np.float64)) ** 2))
+
+
 def run_ior(args):
     import inverse
     if len(args.target) != 1:
         raise ReliefError(f"--target: fit ior takes one target image, got {len(args.target)}")
+    _check_ior_numbers(args)
     scene = load_fit_scene(args)
     (target,) = read_targets(args.target)
-    result = inverse.fit_ior(scene, target, args.param, init=args.init, method=args.method, spp=args.spp,
+    result = inverse.fit_ior(scene, target, args.param, init=args.init, method=args.method, spp=args.spp or 0,
                              seed=args.seed, max_steps=args.max_steps, lr=args.lr, max_depth=args.max_depth,
                              bounds=tuple(args.bounds), xtol=args.xtol,
                              checkpoint=checkpoint_path(args), checkpoint_every=args.checkpoint_every,
                              resume=args.resume, progress=True)
+    value_loss = loss_at_value(result, target)
     for path in write_outputs(args.outdir, result, f"eta ({args.param})", result.final_image,
-                              {"param": args.param, "init": args.init, "target": args.target[0]}):
+                              {"loss": value_loss, "param": args.param, "init": args.init,
+                               "target": args.target[0]}):
         print(path)
-    loss = f", final loss {result.history[-1]['loss']:.4e}" if result.history else ""
+    loss = f", loss {value_loss:.4e} at {result.value:.6f}" if value_loss is not None else ""
     print(f"fit ior: {args.param} = {result.value:.6f} [{result.status}] ({result.message}; "
           f"{len(result.history)} steps, {result.renders} renders, {result.seconds:.1f} s{loss})")
     return 0

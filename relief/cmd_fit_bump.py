@@ -69,10 +69,23 @@ def _starts(text):
     return [x if x in ("current", "search") else read_exr(x) for x in starts]
 
 
+def _check_numbers(args):
+    from .cmd_fit import check_common_numbers
+    from .option_checks import integer, number
+    check_common_numbers(args)
+    for dest in ("iterations", "levels"):
+        integer(args, dest, 1)
+    integer(args, "raster_spp", 1, square=args.backend == "raster")
+    number(args, "lr", 0, strict=True)
+    for dest in ("smoothness", "precondition"):
+        number(args, dest, 0, strict=False)
+
+
 def run_bump(args):
     import inverse
     from .cmd_fit import checkpoint_path, load_fit_scene, plot_history, read_targets
     from mitsuba_plugins.imageio import atomic_path, write_exr, write_image
+    _check_numbers(args)
     iterations = args.iterations if args.iterations is not None else (args.max_steps or 200)
     sensors = _sensors(args.sensors)
     scene = load_fit_scene(args)
@@ -82,7 +95,7 @@ def run_bump(args):
         raise ReliefError("--starts: not with --checkpoint, --checkpoint-every or --resume "
                           "(one checkpoint file cannot hold several fits)")
     settings = dict(iterations=iterations, lr=args.lr, smoothness=args.smoothness, levels=args.levels,
-                    precondition=args.precondition, sensors=sensors, spp=args.spp, seed=args.seed,
+                    precondition=args.precondition, sensors=sensors, spp=args.spp or 0, seed=args.seed,
                     backend=args.backend, raster_spp=args.raster_spp,
                     integrable=False if args.free_texels else None, progress=True)
     if starts is None:

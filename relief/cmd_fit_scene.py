@@ -68,6 +68,11 @@ def run_scene(args):
     import raster
     from .cmd_fit import load_fit_scene, plot_history, read_targets
     from mitsuba_plugins.imageio import atomic_path, write_image
+    from .option_checks import integer, number
+    integer(args, "iterations", 1)
+    number(args, "lr", 0, strict=True)
+    integer(args, "spp", 1, square=True)
+    integer(args, "checkpoint_every", 0)
     params = parse_fit(args.fit)
     scene = load_fit_scene(args)
     targets = read_targets(args.target)

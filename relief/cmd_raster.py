@@ -61,6 +61,20 @@ def _add_shadow_args(p):
                    help="planar reflection: the lecture's stencil method (default) or the naive one")
 
 
+def check_numbers(args):
+    """The numeric options, before the scene loads (raster.render checks them only after)."""
+    from raster.core.rasterize import MAX_GRID
+    from .option_checks import integer, number
+    integer(args, "spp", 1, square=True)
+    integer(args, "sensor", 0)
+    for dest in ("layers", "cubemap_size", "light_samples"):
+        integer(args, dest, 1)
+    integer(args, "shadow_map_size", 1, MAX_GRID)
+    integer(args, "pcf", 1, odd=True)
+    for dest in ("shadow_bias", "shadow_slope_bias"):
+        number(args, dest, 0, strict=False)
+
+
 def _render_shadowed(scene, args, **kw):
     import raster
     from raster import mirror, shadow_map
@@ -111,10 +125,8 @@ def write_layers(path: str, color, layers: dict) -> list[str]:
 
 
 def run(args):
-    from mitsuba_plugins import ReliefError
     aovs = _parse_aovs(args.aov)
-    if args.spp < 1:
-        raise ReliefError(f"--spp: expected a positive square number, got {args.spp}")
+    check_numbers(args)
     scene = load_scene(args.scene, args.variant)
     frame = _render_shadowed(scene, args, spp=args.spp, shading=args.shading, sensor=args.sensor, cull=args.cull,
                           transparency=None if args.transparency == "none" else args.transparency,

@@ -1,6 +1,7 @@
 """``relief render SCENE -o out.exr``: path-trace with Mitsuba, write EXR + PNG preview."""
 from __future__ import annotations
 
+from .option_checks import integer, seed_option
 from .scene_args import add_scene_args, load_scene
 
 
@@ -9,7 +10,7 @@ def add_parser(sub):
     add_scene_args(p)
     p.add_argument("-o", "--output", default="out/render.exr", help="output .exr (a .png preview is written beside it)")
     p.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's sampler)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the first pass (default 0)")
     p.set_defaults(func=run)
 
 
@@ -27,7 +28,8 @@ def render_with_progress(scene, spp=None, seed=0, passes=None, desc="render"):
         passes -= 1
     acc = None
     for i in tqdm(range(passes), desc=desc, unit="pass", leave=False):
-        img = mi.render(scene, spp=total // passes, seed=seed * 1_000_003 + i)
+        # Mitsuba takes a UInt32 seed: wrap, so every --seed in range works
+        img = mi.render(scene, spp=total // passes, seed=(seed * 1_000_003 + i) % 2 ** 32)
         dr.eval(img)
         acc = img if acc is None else acc + img
     return np.array(acc / passes)
@@ -35,9 +37,8 @@ def render_with_progress(scene, spp=None, seed=0, passes=None, desc="render"):
 
 def run(args):
     from mitsuba_plugins.imageio import write_image
-    if args.spp is not None and args.spp < 1:
-        from mitsuba_plugins import ReliefError
-        raise ReliefError(f"--spp: expected a positive integer, got {args.spp}")
+    integer(args, "spp", 1)
+    seed_option(args)
     scene = load_scene(args.scene, args.variant)
     img = render_with_progress(scene, args.spp, args.seed)
     for path in write_image(args.output, img):

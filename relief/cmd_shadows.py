@@ -78,6 +78,8 @@ def _fraction(area, lit):
 
 def run(args):
     from raster.shadows import shadow_polygons as sp
+    from .option_checks import integer
+    integer(args, "light", 0)
     out = args.output
     fmt = os.path.splitext(out)[1].lower().lstrip(".")
     if fmt not in ("csv", "json"):

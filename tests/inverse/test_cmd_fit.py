@@ -74,3 +74,18 @@ def test_cli_default_fit_equals_the_api_and_prints_its_status(target_file, tmp_p
     assert cli["method"] == "scan" and cli["value"] == api.value
     assert cli["status"] == api.status == "budget" and "[budget]" in printed
     assert [h["value"] for h in cli["history"]] == [h["value"] for h in api.history]
+    # the loss reported is that of the value, not of the last render
+    assert cli["value"] != cli["history"][-1]["value"]
+    assert cli["loss"] == [h["loss"] for h in cli["history"] if h["value"] == cli["value"]][-1]
+    assert printed.rstrip().endswith(f"loss {cli['loss']:.4e} at {cli['value']:.6f})")
+
+
+def test_loss_at_value_without_a_step_there_is_the_render_s_error():
+    """Adam's value is one step past its last render: the error of the render there."""
+    hist = [{"step": 1, "loss": 0.5, "value": 1.3}, {"step": 2, "loss": 0.1, "value": 1.5},
+            {"step": 3, "loss": 0.4, "value": 1.7}]
+    target = np.zeros((2, 2, 3), np.float32)
+    at_step = inverse.FitResult(value=1.5, history=hist, final_image=np.full((2, 2, 3), 9.0))
+    assert cmd_fit.loss_at_value(at_step, target) == 0.1
+    past = inverse.FitResult(value=1.55, history=hist, final_image=np.full((2, 2, 3), 0.5, np.float32))
+    assert cmd_fit.loss_at_value(past, target) == 0.25

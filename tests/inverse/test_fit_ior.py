@@ -153,6 +153,16 @@ def _bad(target):
         (dict(init=-1.0), "init: expected an eta > 0"),
         (dict(init=float("nan")), "init: expected an eta > 0"),
         (dict(resume=True), "checkpoint path is needed"),
+        (dict(method="scan", max_steps=0), "max_steps: expected an integer >= 1, got 0"),
+        (dict(method="scan", xtol=-1.0), "xtol: expected a finite number > 0, got -1.0"),
+        (dict(method="adam", lr=-1.0), "lr: expected a finite number > 0, got -1.0"),
+        (dict(lr=float("nan")), "lr: expected a finite number > 0"),
+        (dict(spp=-1), "spp: expected an integer >= 0, got -1"),
+        (dict(spp=2.5), "spp: expected an integer >= 0, got 2.5"),
+        (dict(seed=-1), r"seed: expected an integer in \[0, 4294967295\], got -1"),
+        (dict(max_depth=0), "max_depth: expected an integer >= 1, got 0"),
+        (dict(patience=-1), "patience: expected an integer >= 0"),
+        (dict(rtol=-1e-3), "rtol: expected a finite number >= 0"),
     ]
 
 

@@ -114,6 +114,13 @@ def test_bad_input():
         inverse.fit_scene(sc, [target], {"lamp.position": "spin"})
     with pytest.raises(ReliefError, match="targets\\[0\\]: expected an image of shape"):
         inverse.fit_scene(sc, [np.zeros((5, 5, 3))], {"lamp.position": "value"})
+    for kw, match in [(dict(iterations=0), "iterations: expected an integer >= 1, got 0"),
+                      (dict(lr=-1.0), "lr: expected a finite number > 0, got -1.0"),
+                      (dict(lr=float("inf")), "lr: expected a finite number > 0"),
+                      (dict(spp=0), "spp: expected an integer >= 1, got 0"),
+                      (dict(spp=3), r"spp: expected a square \(1, 4, 9, ...\), got 3")]:
+        with pytest.raises(ReliefError, match=match):
+            inverse.fit_scene(sc, [target], {"lamp.position": "value"}, **kw)
 
 
 def test_cli_rejects_a_bad_fit_spec(tmp_path, capsys):
