@@ -23,6 +23,7 @@ import drjit as dr
 import mitsuba as mi
 
 from mitsuba_plugins._registry import plugin
+from mitsuba_plugins.tracing import paused_collector
 
 NAME = "relief_specular"
 
@@ -67,6 +68,9 @@ def _build():
         def aov_names(self):
             return []
 
+        # the unrolled bounces call the BSDF once each, in one kernel
+        # (mitsuba_plugins.tracing: a collection mid-trace could abort it)
+        @paused_collector
         def sample(self, mode, scene, sampler, ray, depth=None, δL=None, δaovs=None,
                    state_in=None, active=True, **kwargs):
             ctx = mi.BSDFContext()

@@ -14,6 +14,7 @@ paused keeps the set of instances fixed for the whole trace.
 from __future__ import annotations
 
 import contextlib
+import functools
 import gc
 
 
@@ -28,3 +29,13 @@ def collector_paused():
     finally:
         if was_enabled:
             gc.enable()
+
+
+def paused_collector(fn):
+    """``fn`` run with the collector paused: a function that traces kernels (an
+    integrator's ``sample`` that unrolls its bounces, each calling the BSDF)."""
+    @functools.wraps(fn)
+    def paused(*args, **kwargs):
+        with collector_paused():
+            return fn(*args, **kwargs)
+    return paused

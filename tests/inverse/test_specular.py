@@ -109,3 +109,48 @@ def test_builtin_path_misses_the_refraction_term():
     fd, ad_path = _eta_derivatives(False, integrator="path", spp=256)
     fb, pb = _blocks(fd), _blocks(ad_path)
     assert np.linalg.norm(pb - fb) / np.linalg.norm(fb) > 0.5
+
+
+def test_traces_with_the_collector_paused():
+    """The unrolled bounces call the BSDF once each in one kernel; a collection
+    in the middle of the trace that frees an earlier scene's BSDF aborts it
+    under Dr.Jit 1.5 (mitsuba_plugins.tracing). A Python BSDF records whether
+    the collector ran while it was traced, bounce after bounce."""
+    import gc
+    seen = []
+
+    class Probe(mi.BSDF):
+        def __init__(self, props):
+            super().__init__(props)
+            self.m_flags = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
+            self.m_components = [self.m_flags]
+
+        def sample(self, ctx, si, sample1, sample2, active):
+            seen.append(gc.isenabled())
+            bs = mi.BSDFSample3f()
+            bs.wo = mi.warp.square_to_cosine_hemisphere(sample2)
+            bs.pdf = mi.warp.square_to_cosine_hemisphere_pdf(bs.wo)
+            bs.eta, bs.sampled_type = 1.0, mi.UInt32(+mi.BSDFFlags.DiffuseReflection)
+            bs.sampled_component = 0
+            return bs, mi.Spectrum(0.5)
+
+        def eval(self, ctx, si, wo, active):
+            return mi.Spectrum(0.5 / np.pi) * dr.maximum(mi.Frame3f.cos_theta(wo), 0)
+
+        def pdf(self, ctx, si, wo, active):
+            return mi.warp.square_to_cosine_hemisphere_pdf(wo)
+
+        def eval_pdf(self, ctx, si, wo, active):
+            return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+    mi.register_bsdf("relief_test_gc_probe", Probe)
+    sc = mi.load_dict({"type": "scene", "integrator": {"type": "relief_specular", "max_depth": 3},
+                       "ball": {"type": "sphere", "bsdf": {"type": "relief_test_gc_probe"}},
+                       "sky": {"type": "constant"},
+                       "sensor": {"type": "perspective", "to_world": T().look_at([0, 0, 4], [0, 0, 0], [0, 1, 0]),
+                                  "film": {"type": "hdrfilm", "width": 4, "height": 4}}})
+    assert gc.isenabled()
+    img = np.array(mi.render(sc, spp=4))
+    assert np.isfinite(img).all() and img.mean() > 0
+    assert len(seen) >= 2 and not any(seen), seen
+    assert gc.isenabled()
