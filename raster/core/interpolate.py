@@ -127,9 +127,9 @@ def _triangle_table(data):
     return table
 
 
-def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuffer:
+def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None, near_t=None) -> GBuffer:
     """Attributes of triangle ``tri`` (UInt32 per sample, ``valid`` mask) along
-    rays (``o``, unit ``d``).  ``differentials``: (ddx, ddy), offsets such that
+    rays (``o``, unit ``d``), which start at distance ``near_t`` (the near plane; None: 0).  ``differentials``: (ddx, ddy), offsets such that
     ``d + ddx`` points along the ray one pixel to the right (any length), for
     ``duv_dx``/``duv_dy`` (texture level of detail)."""
     if data.triangle_count == 0:
@@ -246,21 +246,41 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None) -> GBuf
         is_cyl = analytic & (kind == CYLINDER)
         # |ol + s dl|^2 = 1 (object-space unit sphere; s is the world distance since d is unit);
         # the cylinder: the same in x, y only
+        # in double precision: near grazing incidence B^2 - A C cancels, and in
+        # single precision the depth was 1.6e-5 off where Mitsuba's is 2e-7
+        F64 = mi.Float64
         zc = dr.select(is_cyl, 0.0, 1.0)
-        A = dr.fma(dl.z * zc, dl.z, dl.x * dl.x + dl.y * dl.y)
-        B = dr.fma(ol.z * zc, dl.z, ol.x * dl.x + ol.y * dl.y)
-        Cc = dr.fma(ol.z * zc, ol.z, ol.x * ol.x + ol.y * ol.y) - 1.0
-        disc = dr.maximum(B * B - A * Cc, 0.0)
-        sq = dr.sqrt(disc)
-        invA = dr.rcp(dr.select(A > 0, A, 1.0))
-        s1, s2 = (-B - sq) * invA, (-B + sq) * invA
+        ox, oy, oz = F64(ol.x), F64(ol.y), F64(ol.z) * F64(zc)
+        dx, dy, dz = F64(dl.x), F64(dl.y), F64(dl.z)
+        A = dx * dx + dy * dy + dz * dz * F64(zc)
+        B = ox * dx + oy * dy + oz * dz
+        Cc = ox * ox + oy * oy + oz * F64(ol.z) - 1.0
+        sq = dr.sqrt(dr.maximum(B * B - A * Cc, 0.0))
+        # the root away from -B by rounding-free addition (Numerical Recipes 5.6: q = -(B + sign(B) sq))
+        q = -(B + dr.copysign(sq, B))
+        near_far = (q / A, Cc / q)
+        r1, r2 = dr.minimum(*near_far), dr.maximum(*near_far)
+        ok_q = (A > 0) & (q != 0)
+        s1 = mi.Float(dr.select(ok_q, r1, (-B - sq) / dr.select(A > 0, A, 1.0)))
+        s2 = mi.Float(dr.select(ok_q, r2, (-B + sq) / dr.select(A > 0, A, 1.0)))
         # The tessellation is wound outwards: a ray entering through a triangle's
         # front takes the near root, one leaving through its back the far root.
         # A to_world of negative determinant (a mirrored scene) winds it inwards.
         entering = (dr.dot(dr.cross(e1, e2), d) < 0) ^ (dr.det(Mw) < 0)
         s = dr.select(entering, s1, s2)
+        # An open cylinder near its rims: the polygon and the true wall disagree
+        # about which wall a ray meets; take the first root within the wall's
+        # height past the near plane, as Mitsuba's cylinder does.
+        z1, z2 = dl.z * s1 + ol.z, dl.z * s2 + ol.z
+        on_wall1 = (z1 >= 0.0) & (z1 <= 1.0) & (s1 >= (0.0 if near_t is None else near_t))
+        on_wall2 = (z2 >= 0.0) & (z2 <= 1.0)
+        s = dr.select(is_cyl & on_wall1, s1, dr.select(is_cyl & on_wall2, s2, s))
         s = dr.select(dr.isfinite(s), s, t)
         t = dr.select(is_sphere | is_cyl, s, t)
+        # a disk: its plane z = 0 in double precision (the polygon's plane in world
+        # space, in single precision, was 1.3e-5 off at 3 degrees' incidence)
+        s_disk = mi.Float(-F64(ol.z) / dz)
+        t = dr.select(is_disk & dr.isfinite(s_disk) & (dz != 0), s_disk, t)
         p = dr.fma(d, t, o)
         local = dr.select(is_sphere | is_cyl, dr.fma(dl, t, ol), _xform(M, p, 1.0))
         # Mitsuba's sphere: phi = atan2(y, x) in [0, 2 pi), theta from +z.

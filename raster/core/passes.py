@@ -110,4 +110,5 @@ def gbuffer_at(data, target: Target, valid, tri, z, samples=None, c=None,
         dy = [R[i][1] * (1.0 / (cam.height * c["ay"])) * scale for i in range(3)]
         diffs = (mi.Vector3f(*dx), mi.Vector3f(*dy))
     return interpolate.gbuffer(data, valid, tri, o, d, fallback_t=data.camera.ray_distance(z, cos_axis),
+                               near_t=data.camera.ray_distance(c["near"], cos_axis),
                                differentials=diffs)
