@@ -30,8 +30,12 @@ _DEGENERATE = 1e-8
 
 def tan_theta_2(v):
     """tan^2 of the angle between ``v`` and the local +z axis (as Mitsuba's Frame3f)."""
-    temp = dr.fma(-v.z, v.z, 1.0)
-    return dr.maximum(temp, 0.0) / dr.square(v.z)
+    temp = dr.maximum(dr.fma(-v.z, v.z, 1.0), 0.0)
+    z2 = dr.square(v.z)
+    # IEEE division as in C++ (inf, or NaN for 0/0, at v.z = 0): scalar
+    # variants divide Python floats, which raise there (a failed sample's wo = 0)
+    ratio = temp / dr.select(z2 != 0.0, z2, 1.0)
+    return dr.select(z2 != 0.0, ratio, dr.select(temp > 0.0, dr.inf, dr.nan))
 
 
 def shadow_terminator(n, wo):

@@ -15,6 +15,7 @@ mitsuba_plugins.register(sys.argv[1])
 T = mi.ScalarTransform4f
 RNG = np.random.default_rng(0)
 ENV = (0.2 + RNG.random((8, 16, 3))).astype(np.float32)
+TILTED = np.tile(np.float32([0.8, 0.5, 0.75]), (2, 2, 1))      # a normal 37 degrees off
 
 
 def bitmap(a):
@@ -27,11 +28,16 @@ def bsdfs(nm, hm):
     ours = [{"type": "relief_dielectric", "int_ior": 1.4, **textured},
             {"type": "relief_normalmap", "normalmap": bitmap(nm), "bsdf": {"type": "roughplastic"}},
             {"type": "relief_bumpmap", "height": bitmap(hm), "scale": 0.3, "bsdf": {"type": "roughplastic"}},
-            {"type": "relief_filter", "transmission": 0.3, "bsdf": {"type": "diffuse"}}]
+            {"type": "relief_filter", "transmission": 0.3, "bsdf": {"type": "diffuse"}},
+            # smooth nested BSDFs
+            {"type": "relief_normalmap", "normalmap": bitmap(TILTED), "bsdf": {"type": "conductor"}},
+            {"type": "relief_bumpmap", "height": bitmap(hm), "scale": 2.0, "bsdf": {"type": "dielectric"}}]
     ref = [{"type": "dielectric", "int_ior": 1.4, **textured},
            {"type": "normalmap", "normalmap": bitmap(nm), "bsdf": {"type": "roughplastic"}},
            {"type": "bumpmap", "height": bitmap(hm), "scale": 0.3, "bsdf": {"type": "roughplastic"}},
-           {"type": "mask", "opacity": 0.7, "bsdf": {"type": "diffuse"}}]
+           {"type": "mask", "opacity": 0.7, "bsdf": {"type": "diffuse"}},
+           {"type": "normalmap", "normalmap": bitmap(TILTED), "bsdf": {"type": "conductor"}},
+           {"type": "bumpmap", "height": bitmap(hm), "scale": 2.0, "bsdf": {"type": "dielectric"}}]
     return ours, ref
 
 
@@ -61,7 +67,8 @@ b = render(ref, {"type": "envmap", "bitmap": mi.Bitmap(ENV)})
 out = {"relief_envmap": [float(np.abs(a - b).max()), float(np.abs(b).max())]}
 for i, m in enumerate(ours):
     block = np.s_[:, 6 * i:6 * (i + 1)]
-    out[m["type"]] = [float(np.abs(a[block] - b[block]).max()), float(np.abs(b[block]).max())]
+    name = m["type"] if m["type"] not in out else f'{m["type"]} over {m["bsdf"]["type"]}'
+    out[name] = [float(np.abs(a[block] - b[block]).max()), float(np.abs(b[block]).max())]
 
 # relief_cubemap with one colour per face against the built-in constant
 # emitter of that colour, along directions through each face's interior.

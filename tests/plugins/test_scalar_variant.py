@@ -139,3 +139,28 @@ def test_cubemap_scale_update_evaluates_like_envmap(variant):
     ref = _eval(env, DIRS)
     assert np.allclose(ref, 0.4 * np.array(UNIFORM), rtol=1e-5)
     assert np.allclose(_eval(cube, DIRS), ref, rtol=1e-5)
+
+
+@pytest.mark.parametrize("plugin", ["normalmap", "bumpmap"])
+@pytest.mark.parametrize("nested", ["conductor", "dielectric"])
+def test_nested_sample_below_the_perturbed_normal_like_builtin(scalar_after_jit, plugin, nested):
+    """wi above the surface but below the perturbed normal: the smooth nested
+    BSDF may fail (wo = 0), which the built-in turns into a zero weight
+    (scalar variants divided Python floats by wo.z^2 = 0: ZeroDivisionError)."""
+    if plugin == "normalmap":
+        texture = {"normalmap": {"type": "bitmap", "raw": True,
+                                 "bitmap": mi.Bitmap(np.tile(np.float32([0.9, 0.5, 0.6]), (2, 2, 1)))}}
+    else:
+        texture = {"height": {"type": "bitmap", "raw": True, "bitmap": mi.Bitmap(np.float32([[0, 1], [0, 1]])[..., None])},
+                   "scale": 2.0}
+    si = mi.SurfaceInteraction3f()
+    si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
+    si.n = mi.Normal3f(0, 0, 1)
+    si.dp_du, si.dp_dv = mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0)
+    si.uv = mi.Point2f(0.5, 0.5)
+    si.wi = dr.normalize(mi.Vector3f(-0.9, 0, 0.2))
+    weights = []
+    for kind in (plugin, "relief_" + plugin):
+        bsdf = mi.load_dict({"type": kind, **texture, "bsdf": {"type": nested}, "flip_invalid_normals": False})
+        weights.append(np.array(bsdf.sample(mi.BSDFContext(), si, 0.3, mi.Point2f(0.2, 0.7))[1]))
+    assert np.allclose(weights[1], weights[0], rtol=1e-5, atol=1e-7), weights

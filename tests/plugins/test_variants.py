@@ -13,7 +13,7 @@ import pytest
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 PLUGINS = ["relief_dielectric", "relief_normalmap", "relief_bumpmap", "relief_envmap",
-           "relief_cubemap", "relief_filter"]
+           "relief_cubemap", "relief_filter", "relief_normalmap over conductor", "relief_bumpmap over dielectric"]
 
 
 @pytest.mark.parametrize("variant", ["scalar_rgb", "scalar_spectral", "llvm_ad_spectral", "llvm_ad_mono"])
