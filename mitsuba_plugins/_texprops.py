@@ -51,16 +51,29 @@ def bitmap_texture_from_file(path: str, plugin: str, param: str, counts: tuple[i
         raise ReliefError(f"{plugin}: parameter '{param}': cannot use image file {path!r}: {e}") from e
 
 
+def _is_colour(value) -> bool:
+    return type(value).__name__ in ("ScalarColor3f", "ScalarColor3d")
+
+
 def named_texture(props: mi.Properties, name: str, plugin: str, counts, what: str):
-    """Parameter ``name``: a texture, or a string naming an image file."""
+    """Parameter ``name``: a texture, an RGB value (a constant ``srgb``
+    texture, as the built-ins make of ``<rgb name=...>``), or a string naming
+    an image file."""
+    expected = what + " (a texture, an RGB value or an image file name)"
     if name not in props:
-        raise _props.fail(plugin, name, what + " (a texture or an image file name)")
+        raise _props.fail(plugin, name, expected)
     value = props[name]
     if isinstance(value, str):
         return bitmap_texture_from_file(value, plugin, name, counts, what)
+    if _is_colour(value) and 3 in counts:
+        rgb = [float(c) for c in value]
+        try:
+            return _props.nested_load({"type": "rgb", "value": rgb})
+        except Exception as e:      # the built-in's reflectance check (values in [0, 1])
+            raise _props.fail(plugin, name, "RGB values in [0, 1]", [float(f"{c:.7g}") for c in rgb]) from e
     if isinstance(value, mi.Texture):
         return check_channels(value, plugin, name, counts, what)
-    raise _props.fail(plugin, name, what + " (a texture or an image file name)", value, typed=True)
+    raise _props.fail(plugin, name, expected, value, typed=True)
 
 
 def nested_texture(props: mi.Properties, plugin: str, param: str, counts, what: str,

@@ -72,7 +72,7 @@ CASES = {
                                  r"relief_bumpmap: parameter 'filename': expected a file name string, got integer 3$"),
     "normalmap-filename-integer": (_bsdf("relief_normalmap", '<integer name="normalmap" value="3"/>' + DIFFUSE),
                                    r"relief_normalmap: parameter 'normalmap': expected an RGB normal map "
-                                   r"\(a texture or an image file name\), got integer 3$"),
+                                   r"\(a texture, an RGB value or an image file name\), got integer 3$"),
     "normalmap-flip-string": (_bsdf("relief_normalmap", NORMALS + DIFFUSE +
                                     '<string name="flip_invalid_normals" value="false"/>'),
                               r"relief_normalmap: parameter 'flip_invalid_normals': " + BOOL_MSG),

@@ -192,3 +192,20 @@ def test_attributes_come_from_the_nested_bsdf():
     assert ours.has_attribute("reflectance")[0]
     assert dr.allclose(ours.eval_attribute_3("reflectance", si), [0.7, 0.5, 0.3])
     assert dr.allclose(ours.eval_diffuse_reflectance(si), [0.7, 0.5, 0.3])
+
+
+@pytest.mark.parametrize("form", ["xml", "dict"])
+def test_constant_rgb_map_renders_like_builtin(form):
+    """<rgb name="normalmap" value=.../>: the built-in makes a constant texture of it."""
+    def bsdf(kind):
+        if form == "dict":
+            return {"type": kind, "normalmap": {"type": "rgb", "value": [0.6, 0.5, 0.9]},
+                    "bsdf": NESTED["roughconductor"]}
+        return mi.load_string(f"""<bsdf version="3.0.0" type="{kind}">
+            <rgb name="normalmap" value="0.6, 0.5, 0.9"/>
+            <bsdf type="roughconductor"><float name="alpha" value="0.2"/></bsdf></bsdf>""")
+    a, b = render(bsdf("relief_normalmap")), render(bsdf("normalmap"))
+    flat = render(NESTED["roughconductor"] if form == "dict" else mi.load_string(
+        '<bsdf version="3.0.0" type="roughconductor"><float name="alpha" value="0.2"/></bsdf>'))
+    assert np.abs(b - flat).max() > 0.05 * b.max()     # the map tilts the normal
+    assert_same_image(a, b)
