@@ -93,7 +93,7 @@ class Faces:
     """Every triangle of a scene in float64 world space, with its shape."""
     tri: np.ndarray            # (F, 3, 3)
     shape: np.ndarray          # (F,) index into shape_ids
-    flip: np.ndarray           # (F,) bool: Mitsuba's flip_normals
+    flip: np.ndarray           # (F,) bool: its front (where Mitsuba's shading normal points) is against its winding
     two_sided: np.ndarray      # (F,) bool
     shape_ids: list            # per scene shape: its id
     frames: tuple = None       # pc.triangle_frames(tri)
@@ -140,7 +140,12 @@ class Faces:
         part = np.array(data.face_part, np.int64)
         tri = P[f]
         scene_index = np.array(data.part_scene_index, np.int64)[part]
-        flip = np.array(data.part_flip, bool)[part]
+        # Mitsuba's normals transform as normals: under a mirroring to_world the
+        # winding turns and they do not (rectangles, disks, spheres, cubes), so
+        # the front is where the vertex normals point (flat faces: the winding)
+        N = np.array(data.normals, np.float64).reshape(3, -1).T[f].sum(1)
+        against = np.einsum("fc,fc->f", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), N) < 0
+        flip = np.array(data.part_flip, bool)[part] ^ against
         two = np.array(data.part_two_sided, bool)[part]
         surface, outward = pc.closed_components(tri, part)
         return cls(tri, scene_index, flip, two, ids, pc.triangle_frames(tri), part, surface, outward)
@@ -494,6 +499,10 @@ def build_for(faces: Faces, light: LightGeometry, receivers: str = "facing") -> 
     return Model(faces, [light], _lit_of(faces, sh), [sh])
 
 
+def _is_index(k) -> bool:
+    return isinstance(k, (int, np.integer)) and not isinstance(k, (bool, np.bool_))
+
+
 def build(scene, light=0, *, receivers: str = "facing") -> Model:
     """Split every face of ``scene`` (an ``mi.Scene`` or a raster
     :class:`~raster.core.scene.SceneData`) into lit and shadowed polygons for
@@ -505,13 +514,16 @@ def build(scene, light=0, *, receivers: str = "facing") -> Model:
         raise ReliefError(f"raster.shadows.shadow_polygons: receivers: expected 'facing' or 'all', got {receivers!r}")
     faces = Faces.from_scene(scene)
     emitters = list(scene.emitters()) if isinstance(scene, mi.Scene) else [l.emitter for l in scene.lights]
-    ks = [light] if isinstance(light, (int, np.integer)) else list(light)
+    where = "raster.shadows.shadow_polygons: light"
+    if not emitters:
+        raise ReliefError(f"{where}: the scene has no emitters")
+    ks = [light] if _is_index(light) else list(light) if isinstance(light, (list, tuple, np.ndarray)) else None
     if not ks:
-        raise ReliefError("raster.shadows.shadow_polygons: light: expected an emitter index or a non-empty list")
+        raise ReliefError(f"{where}: expected an emitter index or a non-empty list of them, got {light!r}")
     per, lit, lit_side = [], None, None
     for k in ks:
-        if not isinstance(k, (int, np.integer)) or not 0 <= k < len(emitters):
-            raise ReliefError(f"raster.shadows.shadow_polygons: light: expected an index into scene.emitters() "
+        if not _is_index(k) or not 0 <= k < len(emitters):
+            raise ReliefError(f"{where}: expected an index into scene.emitters() "
                               f"(0..{len(emitters) - 1}), got {k!r}")
         sh = shadows_of(faces, light_geometry(emitters[k], f"light {k}"), receivers)
         per.append(sh)

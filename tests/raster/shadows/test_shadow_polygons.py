@@ -144,6 +144,42 @@ def test_several_lights_light_only_what_all_of_them_light():
         assert abs(both[shape.id()][1] - A * p) <= 4 * se + 1e-6 * A, shape.id()
 
 
+
+def sunlit_fraction(sc, shape, towards, n=1 << 14, seed=5):
+    """(fraction, standard error) of ``shape``'s area that the sun's rays reach
+    first and on the side its Mitsuba shading normal points to: a ray from far
+    towards the sun back to each uniform point (``sample_position``) must hit
+    that point, and ``si.sh_frame.n`` (flip_normals and a mirroring to_world
+    as Mitsuba applies them) must face the sun."""
+    sampler = mi.load_dict({"type": "independent"})
+    sampler.seed(seed, n)
+    p = shape.sample_position(0.0, sampler.next_2d()).p
+    d = mi.Vector3f(*[float(x) for x in towards])
+    si = sc.ray_intersect(mi.Ray3f(p + 20.0 * d, -d))
+    lit = si.is_valid() & (dr.abs(si.t - 20.0) < 1e-3) & (dr.dot(si.sh_frame.n, d) > 0)
+    f = float(dr.count(lit)[0]) / n
+    return f, math.sqrt(max(f * (1 - f), 1.0 / n) / n)
+
+
+@pytest.mark.parametrize("kind", ["rectangle", "disk", "cube", "sphere"])
+def test_front_is_where_mitsubas_normal_points_under_mirroring_transforms(kind):
+    """A mirroring to_world turns the winding of the triangles but not
+    Mitsuba's normals (lit_area counted a mirrored rectangle, disk or cube as
+    facing away from the sun); flip_normals turns both."""
+    towards = np.array([0.3, 1.0, 0.2]) / np.linalg.norm([0.3, 1.0, 0.2])
+    lie_flat = T().rotate([1, 0, 0], -90) if kind in ("rectangle", "disk") else T().translate([0, 0.6, 0])
+    for mirror in ([1, 1, 1], [-1, 1, 1], [1, 1, -1], [-1, -1, -1]):
+        for flip in (False, True):
+            sc = mi.load_dict({"type": "scene",
+                               "obj": {"type": kind, "to_world": lie_flat @ T().scale(mirror), "flip_normals": flip,
+                                       "bsdf": diffuse((0.5, 0.5, 0.5))},
+                               "sun": {"type": "directional", "direction": (-towards).tolist()}}, optimize=False)
+            area, lit = sp.build(sc).lit_area()["obj"]
+            f, se = sunlit_fraction(sc, sc.shapes()[0], towards)
+            # spheres and disks are their tessellation: 2e-3 of the area
+            assert abs(lit / area - f) <= 4 * se + 2e-3, (kind, mirror, flip, lit / area, f)
+
+
 # -- meshes, PLY, errors --------------------------------------------------------------------
 
 def test_ply_export_reads_back_in_mitsuba_with_the_lit_and_shadowed_areas(tmp_path):
@@ -172,6 +208,11 @@ def test_bad_lights_raise_one_line_errors():
         sp.build(sc, light=0)
     with pytest.raises(ReliefError, match="light: expected an index"):
         sp.build(sc, light=3)
+    for bad in (True, 1.0, "0", [], [False]):
+        with pytest.raises(ReliefError, match=r"^raster.shadows.shadow_polygons: light: expected an"):
+            sp.build(sc, light=bad)
+    with pytest.raises(ReliefError, match="light: the scene has no emitters$"):
+        sp.build(mi.load_dict({"type": "scene", "ground": {"type": "rectangle"}}))
 
 
 def test_hundreds_of_overlapping_shadows_no_figure_cap():
