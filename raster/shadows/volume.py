@@ -9,7 +9,8 @@ Construction, per light (a point ``L`` or a direction towards the light):
   from its lower to its higher vertex id); the one definition of a *closed*
   part (every edge with exactly two half-edges of opposite sign).
 * **Caps**: each face gets a cap coefficient ``sigma``.  Closed parts: 1 for
-  faces turned towards the light, 0 otherwise, minus 1 for every face when the
+  faces turned towards the light, 0 otherwise (turned by their outward side:
+  a part wound inwards, :func:`raster.core.topology.orientation`, gets -1 on them), minus 1 for every face when the
   light is inside the part (winding number from the faces' solid angles, Van
   Oosterom & Strackee): then the caps are the far faces, turned round.  Open
   or non-manifold parts: +1 towards the light, -1 away from it (every face is
@@ -52,7 +53,7 @@ from mitsuba_plugins import ReliefError
 from ..core import homogeneous as _h
 from ..core import rasterize
 from ..core.scene import part_mask
-from ..core.topology import derived, topology
+from ..core.topology import derived, orientation, topology
 
 # Side quads, front caps and back caps in the volume triangle list.
 SIDE, FRONT_CAP, BACK_CAP = 0, 1, 2
@@ -129,7 +130,16 @@ def cap_coefficients(data, lights, *, exclude_parts=()):
     toward = side > 0
     away = side < 0
     sigma_open = dr.select(toward, 1, dr.select(away, -1, 0))
-    sigma_closed = mi.Int32(dr.select(toward, 1, 0))
+    # A closed part wound inwards (Mitsuba's normals then point inwards) has
+    # its caps on the faces whose outward side faces the light, turned round:
+    # capping the far faces instead left the part's inside out of its own
+    # volume, so its inner sides were lit with the eye inside it.
+    o = mi.Int32(1)
+    if any(topo.part_closed):
+        orient = orientation(data)
+        if (orient < 0).any():
+            o = dr.gather(mi.Int32, mi.Int32(np.where(orient < 0, -1, 1).astype(np.int32)), part)
+    sigma_closed = dr.select(side * mi.Float(o) > 0, 1, 0)
     if kind == "point" and any(topo.part_closed):
         # winding number of each closed part around each light
         nparts = len(data.parts)
@@ -137,9 +147,9 @@ def cap_coefficients(data, lights, *, exclude_parts=()):
         slot = (idx // F) * nparts + part if N > 1 else part
         wsum = dr.zeros(mi.Float, nparts * N)
         dr.scatter_reduce(dr.ReduceOp.Add, wsum, om, slot, closed)
-        inside = dr.gather(mi.Float, wsum, slot) > 2.0 * math.pi
+        inside = dr.gather(mi.Float, wsum, slot) * mi.Float(o) > 2.0 * math.pi
         sigma_closed -= mi.Int32(inside)
-    sigma = dr.select(closed, sigma_closed, mi.Int32(sigma_open))
+    sigma = dr.select(closed, o * sigma_closed, mi.Int32(sigma_open))
     if exclude_parts:
         sigma = dr.select(dr.gather(mi.Bool, part_mask(data, exclude_parts), part), 0, sigma)
     # degenerate faces occlude nothing

@@ -86,6 +86,29 @@ def test_camera_inside_a_volume_depth_fail_right_depth_pass_wrong():
     assert fp > 0.5           # the count misses the volume the camera starts in: inverted
 
 
+
+@pytest.mark.parametrize("mirror", [1, -1], ids=["wound-outwards", "wound-inwards"])
+def test_depth_fail_shadows_the_inside_of_a_closed_mesh_seen_from_within(mirror):
+    """The eye inside a closed box, or the near plane cutting into it: its
+    inner sides lie in its own shadow.  A mirroring to_world winds Mitsuba's
+    cube inwards; its volume was then capped on the far faces, which left the
+    box's inside out of it (every inner pixel lit)."""
+    box = {"type": "cube", "to_world": T().translate([0.5, 0.55, 0.5]).scale([0.5 * mirror, 0.5, 0.5]),
+           "bsdf": diffuse((0.5, 0.5, 0.5))}
+    lights = {"bulb": (point((1.6, 3.0, 1.4)), ("point", (1.6, 3.0, 1.4))),
+              "sun": (sun(unit((0.3, 1.0, 0.2))), ("directional", unit((0.3, 1.0, 0.2))))}
+    views = {"inside": ((0.6, 0.7, 0.6), 0.01), "near plane cuts": ((1.1, 0.9, 1.3), 0.45)}
+    for name, (origin, near) in views.items():
+        for emitter, ref in lights.values():
+            cam = sensor(origin=origin, target=(-0.5, 0.2, -0.5), res=(48, 40), spp=1)
+            cam["near_clip"] = near
+            sc = scene({"ground": {**GROUND, "to_world": T().rotate([1, 0, 0], -90).scale(4)}, "box": box,
+                        "l": emitter}, cam)
+            (frac, facing, shadowed), = disagreement(raster.render(sc, shadows="volume-zfail"), sc, [ref])
+            assert shadowed > 300, (name, ref, shadowed)
+            assert frac <= COUNTING_DISAGREEMENT, (name, ref, mirror, frac, facing)
+
+
 def _open_box(size=1.0, h=0.8):
     s = size
     P = [(-s, 0, -s), (s, 0, -s), (s, 0, s), (-s, 0, s), (-s, h, -s), (s, h, -s), (s, h, s), (-s, h, s)]
