@@ -127,6 +127,20 @@ def _triangle_table(data):
     return table
 
 
+def _surface_duv(o, dn, p, n, dp_du, dp_dv):
+    """uv offset of the neighbouring ray (``o``, direction ``dn``) where it meets
+    the tangent plane at ``p``: least squares of dp = dp_du du + dp_dv dv
+    (pbrt-v4, SurfaceInteraction::ComputeDifferentials)."""
+    tn = dr.dot(p - o, n) * dr.rcp(dr.dot(dn, n))
+    dp = dr.fma(dn, tn, o) - p
+    a, b, c = dr.squared_norm(dp_du), dr.dot(dp_du, dp_dv), dr.squared_norm(dp_dv)
+    r, q = dr.dot(dp, dp_du), dr.dot(dp, dp_dv)
+    det = a * c - b * b
+    inv = dr.rcp(dr.select(det != 0, det, 1.0))
+    duv = mi.Point2f((c * r - b * q) * inv, (a * q - b * r) * inv)
+    return dr.select((det != 0) & dr.isfinite(duv.x + duv.y), duv, 0.0)
+
+
 def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None, near_t=None) -> GBuffer:
     """Attributes of triangle ``tri`` (UInt32 per sample, ``valid`` mask) along
     rays (``o``, unit ``d``), which start at distance ``near_t`` (the near plane; None: 0).  ``differentials``: (ddx, ddy), offsets such that
@@ -310,6 +324,13 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None, near_t=
         ng = dr.select(is_cyl, cyl_n, ng)
         dp_du = dr.select(is_cyl, sph_du, dp_du)
         dp_dv = dr.select(is_cyl, _xform(Mw, mi.Vector3f(0.0, 0.0, 1.0), 0.0), dp_dv)
+        if differentials is not None:
+            # The tessellation's uv jump across seams and at the disk's centre
+            # (its fan vertex has v = 0 in every triangle): take the analytic
+            # shapes' uv differentials from their own dp/du, dp/dv instead
+            analytic_uv = is_sphere | is_disk | is_cyl
+            duv_dx = dr.select(analytic_uv, _surface_duv(o, d + differentials[0], p, ng, dp_du, dp_dv), duv_dx)
+            duv_dy = dr.select(analytic_uv, _surface_duv(o, d + differentials[1], p, ng, dp_du, dp_dv), duv_dy)
 
     ng = dr.select(flip, -ng, ng)
     ns = dr.select(flip, -ns, ns)

@@ -64,3 +64,18 @@ def steady(*maps):
                 ok &= np.roll(np.roll(m, dy, 0), dx, 1) == m
     ok[0, :] = ok[-1, :] = ok[:, 0] = ok[:, -1] = False
     return ok
+
+
+def magnified(sc, texels):
+    """Pixels (interior to their shape) whose neighbours' uv, by Mitsuba ray
+    casts through the pixel centres, lie within half a texel of theirs (u
+    and v wrap at the seams): the map is magnified there.  Not so at the
+    disk's centre or a sphere's poles, where the texture converges."""
+    ref = ray_cast(sc)
+    uv = ref["uv"]
+    ok = interior(ref["shape_index"])
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            step = np.abs(np.roll(np.roll(uv, dy, 0), dx, 1) - uv)
+            ok &= (np.minimum(step, 1 - step) * texels <= 0.5).all(-1)
+    return ok

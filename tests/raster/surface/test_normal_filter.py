@@ -12,6 +12,7 @@ import pytest
 import raster
 from mitsuba_plugins import ReliefError
 from raster.surface import normal_filter, widened_lobe
+from _rayref import magnified, ray_cast
 
 T = mi.ScalarTransform4f
 
@@ -129,22 +130,25 @@ def _mapped(wrapper, rgb, tiles, nested):
                           "to_uv": T().scale([tiles, tiles, 1])}}
 
 
-def _filtered_and_plain_on_a_tile(bsdf):
-    """A tilted square filling the view (every pixel magnifies its map) under a
-    point light: (filtered, unfiltered) 'bsdf' renders; the unfiltered one is
-    Mitsuba's own wrapper on the same G-buffer."""
+def _filtered_and_plain_on_a_tile(bsdf, shape="rectangle", texels=6):
+    """A tilted square, disk or sphere filling the view under a point light:
+    (filtered, unfiltered) 'bsdf' renders at the pixels where the map is
+    magnified (all of the square; the disk's and sphere's uv seams in view);
+    the unfiltered one is Mitsuba's own wrapper on the same G-buffer."""
     sc = mi.load_dict({
         "type": "scene",
         "sensor": {"type": "perspective", "fov": 30,
                    "to_world": T().look_at(origin=[0.3, 0.2, 3], target=[0, 0, 0], up=[0, 1, 0]),
                    "film": {"type": "hdrfilm", "width": 40, "height": 32, "rfilter": {"type": "box"}}},
-        "tile": {"type": "rectangle", "to_world": T().rotate([1, 1, 0], 25), "bsdf": bsdf},
+        "tile": {"type": shape, "to_world": T().rotate([0.5 ** 0.5, 0.5 ** 0.5, 0], 25), "bsdf": bsdf},
         "light": {"type": "point", "position": [0.5, 1, 2.0], "intensity": {"type": "rgb", "value": 10.0}},
     }, optimize=False)
     data = raster.load(sc)
     assert normal_filter.wanted(data, "bsdf", "toksvig")
-    return (np.array(raster.render(data, shading="bsdf").color),
-            np.array(raster.render(data, shading="bsdf", normal_filter=None).color))
+    m = magnified(sc, texels)
+    assert m.sum() > 0.5 * (ray_cast(sc)["shape_index"] >= 0).sum()
+    return (np.array(raster.render(data, shading="bsdf").color)[m],
+            np.array(raster.render(data, shading="bsdf", normal_filter=None).color)[m])
 
 
 def _relative_rmse_against_direct(sc, seed):
@@ -171,12 +175,14 @@ _PLASTIC = {"type": "roughplastic", "distribution": "ggx", "alpha": 0.15, "nonli
                 np.random.default_rng(7).random((5, 5, 3)).astype(np.float32))}}
 
 
+@pytest.mark.parametrize("shape", ["rectangle", "disk", "sphere"])
 @pytest.mark.parametrize("wrapper", ["normalmap", "relief_normalmap"])
 @pytest.mark.parametrize("nested", [_CONDUCTOR, _PLASTIC], ids=["conductor", "plastic"])
-def test_magnified_map_shades_as_mitsubas_wrapper(wrapper, nested):
-    # a 6^2 map on a tilted square filling the view: every pixel magnifies it
+def test_magnified_map_shades_as_mitsubas_wrapper(wrapper, nested, shape):
+    # a 6^2 map on a tilted shape filling the view: every pixel magnifies it
+    # (the disk's fan tessellation gave uv differentials of a whole turn at its seam)
     rgb = _random_normals(6, 0.6, seed=3)
-    ours, ref = _filtered_and_plain_on_a_tile(_mapped(wrapper, rgb, 1, nested))
+    ours, ref = _filtered_and_plain_on_a_tile(_mapped(wrapper, rgb, 1, nested), shape)
     assert ref.max() > 0.2
     np.testing.assert_allclose(ours, ref, rtol=1e-4, atol=1e-5 * ref.max())
 
@@ -231,12 +237,13 @@ def test_bad_normal_filter():
         raster.render(sc, shading="bsdf", normal_filter="lean")
 
 
+@pytest.mark.parametrize("shape", ["rectangle", "disk", "sphere"])
 @pytest.mark.parametrize("wrapper", ["bumpmap", "relief_bumpmap"])
 @pytest.mark.parametrize("nested", [_CONDUCTOR, {"type": "roughplastic", "alpha": 0.15}],
                          ids=["conductor", "plastic"])
-def test_magnified_bump_map_shades_as_mitsubas_wrapper(wrapper, nested):
+def test_magnified_bump_map_shades_as_mitsubas_wrapper(wrapper, nested, shape):
     heights = np.random.default_rng(5).random((6, 6)).astype(np.float32)
-    ours, ref = _filtered_and_plain_on_a_tile(_bumped(wrapper, heights, 1, nested, 0.05))
+    ours, ref = _filtered_and_plain_on_a_tile(_bumped(wrapper, heights, 1, nested, 0.05), shape)
     assert ref.max() > 0.02
     np.testing.assert_allclose(ours, ref, rtol=1e-4, atol=1e-5 * ref.max())
 

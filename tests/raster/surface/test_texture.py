@@ -6,8 +6,11 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
+import raster
+from _rayref import magnified
 from mitsuba_plugins import ReliefError
 from raster.surface.texture import Texture, level_of_detail, mip_pyramid, wrap
+
 MODES = [(f, w) for f in ("bilinear", "nearest") for w in ("repeat", "mirror", "clamp")]
 
 
@@ -179,6 +182,28 @@ def test_trilinear_respects_to_uv():
     a = t4.sample(uv, d, mi.Vector2f(0, 1 / 64))
     b = t1.sample_lod(t4.transform_uv(uv), 2.0)
     assert float(a[0]) == pytest.approx(float(b[0]), abs=1e-6)
+
+
+@pytest.mark.parametrize("shape", ["rectangle", "disk", "sphere"])
+def test_trilinear_leaves_a_magnified_texture_as_mitsubas_lookup(shape):
+    """Where a 4^2 texture is magnified (neighbouring pixel centres' uv within
+    half a texel, by Mitsuba ray casts) trilinear filtering reads level 0,
+    which is the bilinear lookup the default shading makes (the disk's fan
+    tessellation gave uv differentials of a whole turn at its seam)."""
+    tex = {"type": "bitmap", "raw": True, "bitmap": mi.Bitmap(np.random.default_rng(1).random((4, 4, 3)).astype(np.float32))}
+    sc = mi.load_dict({"type": "scene",
+                       "sensor": {"type": "perspective", "fov": 45,
+                                  "to_world": mi.ScalarTransform4f().look_at([0.2, 0.3, 3.5], [0, 0, 0], [0, 1, 0]),
+                                  "film": {"type": "hdrfilm", "width": 48, "height": 40, "rfilter": {"type": "box"}}},
+                       "obj": {"type": shape, "bsdf": {"type": "diffuse", "reflectance": tex},
+                               "to_world": mi.ScalarTransform4f().rotate([0.6, 0.8, 0], 30)},
+                       "light": {"type": "point", "position": [0.5, 0.5, 3.0], "intensity": 8.0}}, optimize=False)
+    m = magnified(sc, 4)
+    assert m.sum() > 400
+    a = np.array(raster.render(sc, shading="lambert").color)[m]
+    b = np.array(raster.render(sc, shading="lambert", texture_filter="trilinear").color)[m]
+    assert a.max() > 0.05
+    assert np.abs(a - b).max() <= 1e-5 * a.max()
 
 
 # ---- gradients --------------------------------------------------------------
