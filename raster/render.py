@@ -125,6 +125,11 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     _antialias.check(antialias)
     _transparency.check(transparency, layers)
     _reflection_map.check(reflections)
+    if cubemaps is not None and not (isinstance(cubemaps, dict) and all(
+            isinstance(k, int) and not isinstance(k, bool) and callable(getattr(v, "lookup", None))
+            for k, v in cubemaps.items())):
+        raise ReliefError("raster: cubemaps: expected {part index: cube map} as "
+                          f"raster.reflection.dynamic_cubemap.cubemaps gives it, got {cubemaps!r}")
     if shading not in _shading.MODES:
         raise ReliefError(f"raster: shading: expected one of {', '.join(_shading.MODES)}, got {shading!r}")
     if texture_filter not in _shading.TEXTURE_FILTERS:

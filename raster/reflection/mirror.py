@@ -38,6 +38,7 @@ mirror BSDF's delta reflection (``bsdf.sample``: 1 for Mitsuba's
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import drjit as dr
@@ -161,20 +162,37 @@ def _clip_behind(frags, data, target, c, p0, n):
     if len(frags) == 0:
         return frags
     o, d = sample_rays(data, target, frags.sample, c)
-    cos_axis = data.camera.axis_cosine(d, c)
-    p = o + d * (frags.depth / cos_axis)
+    # an orthographic camera's depth is its warped z', not camera z
+    p = o + d * data.camera.ray_distance(frags.depth, data.camera.axis_cosine(d, c))
     N = mi.Vector3f(*[dr.opaque(mi.Float, float(x)) for x in n])
     P0 = mi.Point3f(*[dr.opaque(mi.Float, float(x)) for x in p0])
     return frags.subset(dr.dot(p - P0, N) <= 0)
 
 
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+
+def _reflectance_values(v):
+    """``reflectance`` as a list of 1 or 3 non-negative floats (None: the BSDF's)."""
+    if v is None:
+        return None
+    vals = [v] if _is_number(v) else list(v) if isinstance(v, (list, tuple, np.ndarray)) else None
+    if vals is None or len(vals) not in (1, 3) or not all(_is_number(x) and 0 <= x < math.inf for x in vals):
+        raise ReliefError(f"raster.mirror: reflectance: expected a non-negative number or three (RGB), got {v!r}")
+    return [float(x) for x in vals]
+
+
 def _reflectance(gb, data, mask, reflectance):
     if reflectance is not None:
         v = reflectance
-        return mi.Spectrum(float(v)) if isinstance(v, (int, float)) else mi.Spectrum(*[float(x) for x in v])
+        return mi.Spectrum(float(v)) if len(v) == 1 else mi.Spectrum(*v)
     si = _shading.surface_interaction(gb, data)
     bsdf = si.shape.bsdf()
+    # the delta reflection lobe alone: with all lobes a plastic's sample picked
+    # its diffuse lobe (no reflection), or weighted F by 1 / P(specular)
     ctx = mi.BSDFContext()
+    ctx.type_mask = int(mi.BSDFFlags.DeltaReflection)
     bs, w = bsdf.sample(ctx, si, 0.5, mi.Point2f(0.5, 0.5), mask)
     delta = (bs.sampled_type & mi.UInt32(int(mi.BSDFFlags.DeltaReflection))) != 0
     return dr.select(mask & delta & (bs.pdf > 0), w, 0.0)
@@ -199,6 +217,7 @@ def render(scene, mirror, *, method: str = "stencil", spp: int = 1, shading: str
     """
     if method not in METHODS:
         raise ReliefError(f"raster.mirror: method: expected one of {', '.join(METHODS)}, got {method!r}")
+    reflectance = _reflectance_values(reflectance)
     _shadows.check(shadows)
     check_variant()
     data = _scene_cache.scene_data(scene, sensor=sensor, light_samples=light_samples)
@@ -249,7 +268,8 @@ def render(scene, mirror, *, method: str = "stencil", spp: int = 1, shading: str
     else:
         # 2. the mirror blended over the inverted model; 3. the normal model over both
         T = data.triangle_count
-        shifted = rasterize.Fragments(mfrags.sample, mfrags.tri + T, mfrags.depth, mfrags.front)
+        shifted = mfrags if len(mfrags) == 0 else \
+            rasterize.Fragments(mfrags.sample, mfrags.tri + T, mfrags.depth, mfrags.front)
         zall = rasterize.depth_test(shifted, rasterize.clear_depth(target))
         zall = rasterize.depth_test(_frags_of(data, target, c), zall)
         _, tri_all, _ = rasterize.resolve(zall)

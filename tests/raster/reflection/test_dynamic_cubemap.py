@@ -140,6 +140,9 @@ def test_api_and_errors():
         dc.dynamic_cubemap(sc, "teapot", 8)
     with pytest.raises(ReliefError, match="cubemap_size"):
         dc.dynamic_cubemap(sc, 0, 0)
+    for bad in ({0: 5}, [cm], {"ball": cm}):
+        with pytest.raises(ReliefError, match=r"^raster: cubemaps: expected \{part index: cube map\}"):
+            raster.render(sc, reflections="dynamic", cubemaps=bad)
 
 
 XML = """<scene version="3.0.0">

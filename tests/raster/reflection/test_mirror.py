@@ -4,6 +4,7 @@ its own sample weight, direct light with ray-test shadows: what Mitsuba's path
 tracer converges to here) with a perfect and a gold conductor plane: the
 stencil method matches it and shows no reflection outside the mirror; the
 lecture's naive method does."""
+import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
@@ -16,9 +17,9 @@ from _rayref import T, diffuse, interior, ray_cast, sensor, steady
 from _shadowref import point
 
 
-def _scene(material="none", res=(96, 72)):
+def _scene(material="none", res=(96, 72), bsdf=None, orthographic=False):
     d = {"mirror": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(0.7),
-                    "bsdf": {"type": "conductor", "material": material}},
+                    "bsdf": bsdf or {"type": "conductor", "material": material}},
          "box": {"type": "cube", "to_world": T().translate([0.1, 0.55, -0.2]).rotate([0, 1, 0], 30).scale(0.35),
                  "bsdf": diffuse((0.8, 0.4, 0.2))},
          "cube": {"type": "cube", "to_world": T().translate([-0.6, 0.3, 0.5]).rotate([1, 1, 0], 30).scale(0.2),
@@ -26,9 +27,12 @@ def _scene(material="none", res=(96, 72)):
          "l": point((1.0, 2.5, 1.5), 8.0)}
     # depth 3: camera -> mirror -> object -> light; no other paths exist here
     # (convex objects that see only the mirror, a point light nothing can hit)
+    cam = sensor(origin=(0.4, 1.6, 3.2), target=(0, 0, 0), res=res, spp=64)
+    if orthographic:
+        cam = {**cam, "type": "orthographic", "to_world": cam["to_world"] @ T().scale([1.3, 1.3, 1])}
+        del cam["fov"]
     return mi.load_dict({"type": "scene", "integrator": {"type": "path", "max_depth": 3},
-                         "sensor": sensor(origin=(0.4, 1.6, 3.2), target=(0, 0, 0), res=res, spp=64), **d},
-                        optimize=False)
+                         "sensor": cam, **d}, optimize=False)
 
 
 @pytest.fixture(scope="module")
@@ -102,11 +106,50 @@ def test_fresnel_conductor_weights_the_reflection():
     _assert_matches(ours, ref, keep)
 
 
+@pytest.mark.parametrize("case", ["plastic mirror", "orthographic"])
+@pytest.mark.parametrize("method", ["stencil", "naive"])
+def test_plastic_mirrors_and_orthographic_sensors(case, method):
+    """A smooth plastic reflects F * specular_reflectance over its diffuse part
+    (the mirror's own sample picked the diffuse lobe: no reflection at all);
+    an orthographic camera's depth is its warped z' (the clip at the mirror
+    plane read it as camera z: reflections dropped)."""
+    if case == "plastic mirror":
+        sc = _scene(bsdf={"type": "plastic", "diffuse_reflectance": {"type": "rgb", "value": [0.3, 0.2, 0.1]}})
+    else:
+        sc = _scene(orthographic=True)
+    ref = one_bounce(sc, mirror=0)
+    # 'bsdf': the plastic's own diffuse part as Mitsuba evaluates it
+    ours = np.asarray(mr.render(sc, "mirror", method=method, shading="bsdf").color)
+    keep = steady(ref["first"], ref["seen"], ref["occluded"])
+    reflecting = keep & ref["via_mirror"] & (ref["seen"] > 0)
+    assert reflecting.sum() > 200
+    if method == "naive":
+        keep &= ref["first"] == 0          # the naive method shows reflections beside the mirror too
+    keep &= ref["mirror_occluded"] == 0    # shadows='none': the mirror's own diffuse part is unshadowed
+    _assert_matches(ours, ref, keep)
+
+
+def test_naive_method_with_nothing_in_front_of_the_mirror():
+    sc = _scene()
+    for shape in sc.shapes()[1:]:
+        params = mi.traverse(sc)
+        params[f"{shape.id()}.vertex_positions"] = dr.ravel(
+            dr.unravel(mi.Point3f, params[f"{shape.id()}.vertex_positions"]) - mi.Vector3f(0, 3, 0))
+        params.update()
+    ref = one_bounce(sc, mirror=0)
+    assert not (ref["via_mirror"] & (ref["seen"] > 0)).any()
+    ours = np.asarray(mr.render(sc, "mirror", method="naive").color)
+    _assert_matches(ours, ref, steady(ref["first"], ref["seen"], ref["occluded"]))
+
+
 def test_bad_mirrors_are_refused(mirror_scene):
     sc, _, _ = mirror_scene
     with pytest.raises(ReliefError, match="no shape"):
         mr.render(sc, "window")
     with pytest.raises(ReliefError, match="not planar"):
         mr.render(sc, "box")
+    for bad in ("red", [1, 2], -0.5, True, [0.5, "x", 1]):
+        with pytest.raises(ReliefError, match=r"^raster.mirror: reflectance: expected a non-negative number or three"):
+            mr.render(sc, "mirror", reflectance=bad)
     with pytest.raises(ReliefError, match="method"):
         mr.render(sc, "mirror", method="fancy")
