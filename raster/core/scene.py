@@ -358,8 +358,15 @@ def _instance_group_name(instance) -> str | None:
 
 
 def _two_sided(shape) -> bool:
+    """Whether the BSDF reflects on its back side. Null lobes (mask,
+    relief_filter, null) carry BackSide themselves, since light passes them
+    from either side: only the other components count."""
     bsdf = shape.bsdf()
-    return bsdf is not None and bool(int(bsdf.flags()) & int(mi.BSDFFlags.BackSide))
+    if bsdf is None:
+        return False
+    null, back = int(mi.BSDFFlags.Null), int(mi.BSDFFlags.BackSide)
+    flags = [int(bsdf.flags(i)) for i in range(bsdf.component_count())] or [int(bsdf.flags())]
+    return any(f & back and not f & null for f in flags)
 
 
 def _texture_modes(tex):

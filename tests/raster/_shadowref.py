@@ -117,29 +117,42 @@ def crossings(sc, light, sensor_index=0, max_hits=16):
     return np.array(count).reshape(H, W)
 
 
-def layered_direct(sc, sensor_index=0, max_layers=8):
+def layered_direct(sc, sensor_index=0, max_layers=8, shadows=True, hit_codes=False):
     """Noise-free reference for point, spot and directional lights seen
     through null-transmitting surfaces (mask, null, relief_filter): per pixel
     centre, the sum over the surfaces along the ray of the light transmitted
     to them (the product of the ``eval_null_transmission`` in front) times
     their direct light, ``bsdf.eval`` · ``emitter.sample_direction`` ·
     ``scene.ray_test`` (every surface occludes light, as in Mitsuba's shadow
-    rays). Returns (H, W, 3)."""
+    rays; ``shadows=False``: none). Returns (H, W, 3); with ``hit_codes``
+    also (H, W) int64 codes of the sequence of shapes along each ray."""
     _, ray, si, H, W = primary_rays(sc, sensor_index)
     ctx = mi.BSDFContext()
     color = mi.Spectrum(0.0)
     weight = mi.Spectrum(1.0)
     active = si.is_valid()
+    code = np.zeros(H * W, np.int64)
     for _ in range(max_layers):
+        if hit_codes:
+            idx = np.zeros(H * W, np.int64)
+            for k, shape in enumerate(sc.shapes()):
+                idx[np.array(active & (si.shape == mi.ShapePtr(shape)))] = k + 1
+            code = (code * 131 + idx) % (1 << 61)
         for emitter in sc.emitters():
             ds, spec = emitter.sample_direction(si, mi.Point2f(0.5, 0.5), active)
-            blocked = sc.ray_test(si.spawn_ray(ds.d) if ds.dist[0] == float("inf") else si.spawn_ray_to(ds.p), active)
+            blocked = sc.ray_test(si.spawn_ray(ds.d) if ds.dist[0] == float("inf") else si.spawn_ray_to(ds.p),
+                                  active) if shadows else dr.zeros(mi.Bool, dr.width(active))
             f = si.bsdf().eval(ctx, si, si.to_local(ds.d), active)
             color += dr.select(active & ~blocked, weight * f * spec, 0.0)
         weight *= dr.select(active, si.bsdf().eval_null_transmission(si, active), 0.0)
         active &= dr.any(weight > 0)
         si = sc.ray_intersect(si.spawn_ray(ray.d), active)
         active &= si.is_valid()
+        # one kernel per layer (the traced graph would otherwise grow with every layer)
+        dr.eval(color, weight, active, si)
+        if not dr.any(active):
+            break
     assert not np.array(active).any(), "more layers than max_layers"
     c = np.array(color)
-    return (c.T if c.shape[0] == 3 else c).reshape(H, W, 3)
+    c = (c.T if c.shape[0] == 3 else c).reshape(H, W, 3)
+    return (c, code.reshape(H, W)) if hit_codes else c

@@ -7,6 +7,8 @@ peeling and exact methods agree with the reference and object sorting does
 not.  The multipass algorithm's pass count is checked against the depth
 complexity the ray casts find."""
 
+import os
+
 import drjit as dr
 import mitsuba as mi
 import numpy as np
@@ -17,7 +19,8 @@ from mitsuba_plugins import ReliefError
 from raster.transparency import composite as tr
 from raster.transparency import layers as tr_layers
 from raster.core.rasterize import Target
-from _rayref import T, diffuse, sensor
+from _rayref import T, diffuse, interior, sensor
+from _shadowref import layered_direct
 
 from raster.core import passes  # noqa: E402
 EXACT = ("multipass", "peel", "exact")
@@ -256,6 +259,63 @@ def test_no_valid_order_exact_methods_agree_sorting_fails(build, depth_complexit
     wrong = np.abs(imgs["sorted"] - ref).max(-1) > 1e-3
     print(f"sorted wrong at {wrong[overlap].mean():.0%} of the overlapping pixels")
     assert wrong[overlap].mean() >= sorted_wrong, wrong[overlap].mean()
+
+
+def _random_stack(rng):
+    """A wall behind 2-6 transparent quads and spheres (relief_filter in both
+    modes, mask, null) over one-sided or two-sided diffuse BSDFs, a point
+    light, a perspective or orthographic camera of odd size."""
+    def inner():
+        d = diffuse(rng.uniform(0.1, 0.9, 3).tolist())
+        return {"type": "twosided", "bsdf": d} if rng.random() < 0.5 else d
+
+    def material():
+        k = rng.integers(4)
+        if k == 0:
+            return {"type": "relief_filter", "transmission": float(rng.uniform(0, 1)), "inner": inner()}
+        if k == 1:
+            return {"type": "relief_filter", "mode": "filtered", "transmission": float(rng.uniform(0, 1)),
+                    "filter": {"type": "rgb", "value": rng.uniform(0, 1, 3).tolist()}, "inner": inner()}
+        if k == 2:
+            return {"type": "mask", "opacity": float(rng.uniform(0, 1)), "inner": inner()}
+        return {"type": "null"}
+
+    d = {"wall": {"type": "rectangle", "to_world": T().translate([0, 0, -2.5]).scale(4),
+                  "bsdf": diffuse((0.6, 0.5, 0.4))},
+         "light": {"type": "point", "position": rng.uniform([-2, 1, 2], [2, 3, 4]).tolist(),
+                   "intensity": {"type": "rgb", "value": 10.0}}}
+    for k in range(int(rng.integers(2, 7))):
+        if rng.random() < 0.7:
+            axis = rng.normal(size=3)
+            d[f"q{k}"] = {"type": "rectangle", "bsdf": material(),
+                          "to_world": T().translate(rng.uniform(-0.6, 0.6, 3).tolist())
+                          @ T().rotate((axis / np.linalg.norm(axis)).tolist(), float(rng.uniform(0, 360)))
+                          @ T().scale(float(rng.uniform(0.5, 1.2)))}
+        else:
+            d[f"s{k}"] = {"type": "sphere", "center": rng.uniform(-0.6, 0.6, 3).tolist(),
+                          "radius": float(rng.uniform(0.3, 0.7)), "bsdf": material()}
+    cam = sensor(origin=(float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)), 5.0), target=(0, 0, 0),
+                 res=(int(rng.integers(21, 48)), int(rng.integers(17, 40))))
+    if rng.random() < 0.3:
+        cam = {**cam, "type": "orthographic", "to_world": cam["to_world"] @ T().scale([2, 2, 1])}
+        del cam["fov"]
+    return mi.load_dict({"type": "scene", "sensor": cam, **d}, optimize=False)
+
+
+def test_random_stacks_of_one_and_two_sided_layers_match_ray_casts():
+    """A one-sided surface inside mask / relief_filter reflects nothing from
+    behind (the Null lobe carries BackSide, which made it two-sided: 0.14 off)."""
+    seed = int.from_bytes(os.urandom(4), "little")
+    rng = np.random.default_rng(seed)
+    for _ in range(6):
+        sc = _random_stack(rng)
+        ref, hits = layered_direct(sc, max_layers=24, shadows=False, hit_codes=True)
+        keep = interior(hits)           # away from every layer's edges
+        for method in EXACT:
+            img = np.asarray(raster.render(sc, transparency=method, layers=24).color)
+            # float rounding at spheres' grazing pixels: measured up to 1.2e-4 of the peak
+            # over 40 scenes (the two-sided bug: about half of it)
+            assert np.abs(img - ref)[keep].max() <= 5e-4 * ref.max(), (seed, method)
 
 
 def test_layers_bound_keeps_nearest_for_peel_and_exact_farthest_for_multipass():
