@@ -44,6 +44,7 @@ seen through it: only the environment is refracted (environment mapping).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import drjit as dr
@@ -114,7 +115,8 @@ def dielectrics(data) -> Dielectrics:
 
 
 def sphere_exit(data, part, p, t, active):
-    """Outward normal where the ray (p, t), started on a sphere part, leaves it."""
+    """(outward normal, uv) where the ray (p, t), started on a sphere part,
+    leaves it (uv: Mitsuba's sphere, u = phi / 2 pi, v = theta / pi)."""
     M = dr.gather(mi.Matrix4f, data.part_to_object, part, active)
     ol, dl = _xform(M, p, 1.0), _xform(M, t, 0.0)
     A = dr.squared_norm(dl)
@@ -123,15 +125,20 @@ def sphere_exit(data, part, p, t, active):
     s = (-B + dr.sqrt(dr.maximum(B * B - A * C, 0.0))) / dr.select(A > 0, A, 1.0)
     local = dr.fma(dl, s, ol)
     n = _xform_normal(M, local)      # to_object^T: the inverse transpose of to_world
-    return dr.normalize(n)
+    phi = dr.atan2(local.y, local.x)
+    phi = dr.select(phi < 0, phi + 2 * math.pi, phi)
+    theta = dr.atan2(dr.sqrt(dr.fma(local.x, local.x, local.y * local.y)), local.z)
+    return dr.normalize(n), mi.Point2f(phi * (0.5 / math.pi), theta * (1.0 / math.pi))
 
 
-def mesh_exit(data, target, gb, zbuf, frags, candidates, c):
-    """(found, outward normal) of the nearest back face of the same part behind
-    the visible sample, at the same sample."""
+def mesh_exit(data, target, gb, zbuf, frags, candidates, c, refracted=None):
+    """(found, outward normal, uv) of the nearest back face of the same part
+    behind the visible sample, at the same sample; the uv where the
+    ``refracted`` direction from the visible point meets that face's plane
+    (None: where the camera ray does)."""
     n = target.size
     if frags is None or len(frags) == 0:
-        return dr.zeros(mi.Bool, n), dr.zeros(mi.Vector3f, n)
+        return dr.zeros(mi.Bool, n), dr.zeros(mi.Vector3f, n), dr.zeros(mi.Point2f, n)
     part = dr.gather(mi.UInt32, data.face_part, frags.tri)
     key = rasterize.depth_keys(frags)
     cand = ~frags.front & dr.gather(mi.Bool, candidates, frags.sample)
@@ -142,7 +149,8 @@ def mesh_exit(data, target, gb, zbuf, frags, candidates, c):
     valid, tri, z = rasterize.resolve(back)
     cos_axis = data.camera.axis_cosine(gb.d, c)
     gb2 = interpolate.gbuffer(data, valid, tri, gb.o, gb.d, fallback_t=data.camera.ray_distance(z, cos_axis))
-    return valid, gb2.n
+    uv = gb2.uv if refracted is None else interpolate.gbuffer(data, valid, tri, gb.p, refracted).uv
+    return valid, gb2.n, uv
 
 
 def radiance(data, target, gb, zbuf, frags, mat: Dielectrics, active, c=None) -> mi.Spectrum:
@@ -157,6 +165,7 @@ def radiance(data, target, gb, zbuf, frags, mat: Dielectrics, active, c=None) ->
     r1 = reflect(v, n)
     t1, tir1 = refract(v, n, dr.select(outside, 1.0, eta), dr.select(outside, eta, 1.0))
     ks = kt = mi.Spectrum(1.0)
+    si = None
     if mat.textures:
         si = _shading.surface_interaction(gb, data)
         for k, (tks, tkt) in mat.textures.items():
@@ -172,19 +181,32 @@ def radiance(data, target, gb, zbuf, frags, mat: Dielectrics, active, c=None) ->
     two = active & outside & ~tir1
     on_sphere = two & (kind == SPHERE)
     n2 = dr.zeros(mi.Vector3f, dr.width(active))
+    uv2 = dr.zeros(mi.Point2f, dr.width(active))
     if dr.any(on_sphere):
-        n2 = dr.select(on_sphere, sphere_exit(data, gb.part, gb.p, t1, on_sphere), n2)
+        ns, uvs = sphere_exit(data, gb.part, gb.p, t1, on_sphere)
+        n2, uv2 = dr.select(on_sphere, ns, n2), dr.select(on_sphere, uvs, uv2)
     found = mi.Bool(on_sphere)
     on_mesh = two & (kind == MESH)
+    textured_kt = any(tkt is not None for _, tkt in mat.textures.values())
     if dr.any(on_mesh):
-        hit, nb = mesh_exit(data, target, gb, zbuf, frags, on_mesh, c)
+        hit, nb, uvb = mesh_exit(data, target, gb, zbuf, frags, on_mesh, c, t1 if textured_kt else None)
         hit &= on_mesh
-        n2 = dr.select(hit, nb, n2)
+        n2, uv2 = dr.select(hit, nb, n2), dr.select(hit, uvb, uv2)
         found |= hit
+    # Kt again where the ray leaves, at the exit's own uv (as Mitsuba's path
+    # meets the texture twice); squaring the entry's value was wrong for textures
+    kt2 = kt
+    if textured_kt:
+        si2 = mi.SurfaceInteraction3f(si)
+        si2.uv = uv2
+        for k, (_, tkt) in mat.textures.items():
+            if tkt is not None:
+                on = found & (gb.part == k)
+                kt2 = dr.select(on, tkt.eval(si2, on), kt2)
     i2 = -t1
     r2_coef, _, _, _ = fresnel_dielectric(dr.dot(n2, i2), eta)
     t2, _ = refract(i2, n2, eta, 1.0)
-    through = (1.0 - r1_coef) * (1.0 - r2_coef) * kt * kt * _shading.background(data, t2, found)
+    through = (1.0 - r1_coef) * (1.0 - r2_coef) * kt * kt2 * _shading.background(data, t2, found)
     single = (1.0 - r1_coef) * dr.square(eta_ti) * kt * _shading.background(data, t1, active & ~found)
     transmitted = dr.select(found, through, single)
     return dr.select(active, reflected + dr.select(tir1, 0.0, transmitted), 0.0)

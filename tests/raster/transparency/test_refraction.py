@@ -130,6 +130,34 @@ def test_two_interfaces_sphere_matches_mitsuba_depth_3_and_reports_internal_refl
     assert rel < 0.2
 
 
+# smooth (bilinear 6^2 texels, each pixel's footprint sees a near-linear
+# patch) and strongly varying: 0.15 to 1
+_KT = {"type": "bitmap", "raw": True, "to_uv": T().scale([2, 2, 1]), "bitmap": mi.Bitmap(
+    (0.15 + 0.85 * np.random.default_rng(4).random((6, 6, 3))).astype(np.float32))}
+
+
+@pytest.mark.parametrize("shape", ["sphere", "slab"])
+@pytest.mark.parametrize("kind", ["relief_dielectric", "dielectric"])
+def test_textured_transmittance_is_met_at_entry_and_exit(kind, shape):
+    """Mitsuba's path meets specular_transmittance where the ray enters and
+    where it leaves, each at its own uv (the square of the entry's value was
+    0.23 off on average where two seeds differ by 0.014)."""
+    glass = {**_glass(kind), "specular_transmittance": _KT}
+    if shape == "sphere":
+        obj = {"type": "sphere", "radius": 0.8, "bsdf": glass}
+        sc = _scene({"obj": obj}, origin=(0, 0.3, 3.0), target=(0, 0, 0), max_depth=3, res=(24, 24), fov=35)
+    else:
+        obj = {"type": "cube", "to_world": T().rotate([1, 0, 0], -25).rotate([0, 1, 0], 20).scale([3, 3, 0.15]),
+               "bsdf": glass}
+        sc = _scene({"obj": obj}, origin=(0.2, 0.5, 3.0), target=(0, 0, 0), max_depth=3)
+    rc = ray_cast(sc)
+    inner = interior(rc["shape_index"], rc["normal"]) & (rc["shape_index"] == 0)
+    assert inner.sum() > 80
+    err, noise, _, _ = _compare(sc, inner)
+    print(f"err/noise {err / noise:.2f}")
+    assert err < 0.9 * noise, (err, noise)
+
+
 def test_relief_envmap_is_refracted_like_envmap():
     plane = {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -20).scale(8), "bsdf": _glass()}
     a = _raster(_scene({"plane": plane}, origin=(0.3, 1.2, 3.0), target=(0, 0, 0), env="envmap"))
