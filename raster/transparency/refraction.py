@@ -27,12 +27,14 @@ one interface       open surfaces, or the eye inside the object:
                     dielectric in radiance mode)
 two interfaces      closed objects seen from outside: the ray leaves at the second
                     interface (n2) into t2 = refract(-t, n2):
-                    L_t = (1 - R2) Kt L_env(t2)   (the eta^2 factors cancel); 0 on total
-                    internal reflection there.  Spheres: the exact exit point (analytic
+                    L_t = (1 - R2) Kt2 L_env(t2)   (the eta^2 factors cancel; Kt2 the
+                    transmittance at the exit's uv); 0 on total internal reflection there.  Spheres: the exact exit point (analytic
                     ray-sphere solve in object space).  Meshes: the nearest back face of
                     the same object behind the visible sample at the same sample (exact
-                    for slabs with parallel faces; for curved meshes an approximation of
-                    where the refracted ray leaves)
+                    for slabs with parallel faces where the straight and the refracted
+                    ray leave through the same face; near a slab's rim, where one leaves
+                    through a side face, and on curved meshes an approximation of where
+                    the refracted ray leaves)
 =================== ====================================================================
 
 Light reflected back inside the object at the second interface is dropped:
