@@ -276,7 +276,7 @@ def radiance(gb, data, lookups: dict, mode: str = "lambert") -> mi.Spectrum:
     if mode == "bsdf":
         r = r_bsdf
     else:
-        r = reflect(-gb.d, _shading.mapped_normals(gb, data, si.sh_frame.n))         # the lecture's R = 2 (N.V) N - V
+        r = reflect(-gb.d, _shading.mapped_normals(gb, data, si.sh_frame))         # the lecture's R = 2 (N.V) N - V
     # Lookups grouped by map: one masked lookup per distinct map.
     groups = {}
     for k, fn in lookups.items():

@@ -68,7 +68,6 @@ from . import environment_mis as _env_mis
 from . import lattice as _lattice
 from . import normal_filter as _normal_filter
 from . import xtoon as X
-from .tangent import orthonormalize
 from .tangent_lighting import TangentSpace
 from .tangent_lighting import check as _check_lighting
 
@@ -324,12 +323,14 @@ def diffuse_reflectance(gb, data, si, bsdf, texture_filter: str = "mitsuba"):
     return od
 
 
-def mapped_normals(gb, data, n):
-    """Shading normals with the parts' normal maps applied in the lecture's
-    tangent frame (``n`` where a part has none)."""
-    if gb.tangent is None:
-        return n
-    T, B, N, _ = orthonormalize(gb.tangent, n, sign=gb.tangent_sign)
+def mapped_normals(gb, data, frame):
+    """Shading normals with the parts' normal maps applied (``frame.n`` where
+    a part has none): n = 2 rgb - 1 in Mitsuba's shading frame (s along
+    dp/du, t = n x s), as Mitsuba's ``normalmap`` reads it, so that one scene
+    means one surface in both renderers.  (The lecture's per-vertex frame with
+    B = sign (N x T), :mod:`raster.surface.tangent`, flips t wherever uv is
+    left-handed: Mitsuba's sphere, some cube faces.)"""
+    n = frame.n
     for k, part in enumerate(data.parts):
         m = part.material
         if m is None or m.normal_map is None:
@@ -337,8 +338,8 @@ def mapped_normals(gb, data, n):
         active = _part_mask(gb, k)
         tex = m.texture("normal_map")
         rgb = tex.sample(gb.uv, active=active)
-        c = [2.0 * rgb[i] - 1.0 for i in range(3)]    # n = 2 rgb - 1 in (T, B, N)
-        pert = T * c[0] + B * c[1] + N * c[2]
+        c = [2.0 * rgb[i] - 1.0 for i in range(3)]
+        pert = frame.s * c[0] + frame.t * c[1] + frame.n * c[2]
         n2 = dr.squared_norm(pert)
         ok = active & (n2 > 0) & dr.isfinite(n2)   # rgb = 0.5 decodes to 0: keep N
         n = dr.select(ok, pert * dr.rsqrt(dr.select(ok, n2, 1.0)), n)
@@ -377,13 +378,13 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon:
     toward_viewer = cos_i >= 0
     n_sh = si.sh_frame.n
     if mode == "xtoon":
-        return _xtoon(gb, data, si, mapped_normals(gb, data, n_sh), odiff, xtoon or XToon(), valid)
+        return _xtoon(gb, data, si, mapped_normals(gb, data, si.sh_frame), odiff, xtoon or XToon(), valid)
     space = None    # lighting='tangent': L, V, H and N in tangent space (raster.surface.tangent_lighting)
     if lighting == "tangent" and mode in ("lambert", "phong"):
         space = TangentSpace(gb, data, si.sh_frame)     # decodes the normal maps itself
         n_sh = space.n
     elif mode != "bsdf":    # Mitsuba's wrappers perturb the frame themselves in 'bsdf'
-        n_sh = mapped_normals(gb, data, n_sh)
+        n_sh = mapped_normals(gb, data, si.sh_frame)
     n_view = dr.select(toward_viewer, n_sh, -n_sh)
     lit_side = valid & (toward_viewer | two_sided)
     op = lambda x: dr.opaque(mi.Float, float(x))    # constants as opaque: no recompiles

@@ -12,10 +12,11 @@ motivation is cost on a GPU (L and V converted per vertex and interpolated,
 the map's normal used as it is), here it is a per-sample option of
 :func:`raster.surface.shading.shade` (``lighting='tangent'``).
 
-Frames per sample: on normal-mapped parts the lecture's tangent frame
-(:mod:`raster.surface.tangent`: interpolated vertex tangent, Gram-Schmidt against N,
-handedness sign) with n_ts = normalize(2 rgb - 1); elsewhere Mitsuba's shading
-frame ``si.sh_frame`` (s, t, n) with n_ts = (0, 0, 1).
+Frames per sample: Mitsuba's shading frame ``si.sh_frame`` (s along dp/du,
+t = n x s, n), the frame Mitsuba's ``normalmap`` reads its map in, with
+n_ts = normalize(2 rgb - 1) on normal-mapped parts and (0, 0, 1) elsewhere.
+(The lecture's per-vertex frame, :mod:`raster.surface.tangent`, with its
+handedness sign, flips t wherever uv is left-handed: Mitsuba's sphere.)
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ import mitsuba as mi
 
 from mitsuba_plugins import ReliefError
 
-from .tangent import orthonormalize, to_tangent
+from .tangent import to_tangent
 
 SPACES = ("world", "tangent")
 
@@ -43,8 +44,9 @@ class TangentSpace:
     def __init__(self, gb, data, sh_frame):
         T, B, N = mi.Vector3f(sh_frame.s), mi.Vector3f(sh_frame.t), mi.Vector3f(sh_frame.n)
         n_ts = dr.zeros(mi.Vector3f, dr.width(gb.valid)) + mi.Vector3f(0.0, 0.0, 1.0)
-        if gb.tangent is not None:
-            Tl, Bl, Nl, _ = orthonormalize(gb.tangent, sh_frame.n, sign=gb.tangent_sign)
+        # the normal maps' frame is Mitsuba's shading frame (see
+        # raster.surface.shading.mapped_normals), here the tangent space itself
+        if any(p.material is not None and p.material.normal_map is not None for p in data.parts):
             for k, part in enumerate(data.parts):
                 m = part.material
                 if m is None or m.normal_map is None:
@@ -56,7 +58,6 @@ class TangentSpace:
                 n2 = dr.squared_norm(c)
                 ok = active & (n2 > 0) & dr.isfinite(n2)    # rgb = 0.5 decodes to 0: keep N
                 n_ts = dr.select(ok, c * dr.rsqrt(dr.select(ok, n2, 1.0)), n_ts)
-                T, B, N = dr.select(active, Tl, T), dr.select(active, Bl, B), dr.select(active, Nl, N)
         self.T, self.B, self.N = T, B, N
         self.n = n_ts
 

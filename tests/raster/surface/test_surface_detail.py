@@ -12,6 +12,7 @@ from raster.core import rasterize as rr
 from raster.core import scene as rs
 from raster.surface import xtoon as X
 from raster.core.passes import gbuffer_pass, geometry_pass
+from _mirrorref import one_bounce
 from _rayref import T, diffuse, interior, ray_cast, scene, sensor
 
 
@@ -112,6 +113,31 @@ def test_normal_map_matches_mitsuba(plugin):
         err = np.abs(ours - ref)[m]
         # (measured: 3e-4 mean, 1e-3 at the 95th percentile: Mitsuba's pixel noise)
         assert err.mean() <= 0.1 * effect and np.percentile(err, 95) <= 0.02 * ref[m].max(), (mode, err.mean())
+
+
+@pytest.mark.parametrize("lighting", ["world", "tangent"])
+@pytest.mark.parametrize("shape, to_world", [
+    ("rectangle", T().rotate([0, 0, 1], 20)), ("disk", T().rotate([1, 0, 0], -20)),
+    ("sphere", T().rotate([1, 0, 0], -60)), ("cylinder", T().rotate([1, 0, 0], -60).translate([0, 0, -0.5]))])
+def test_normal_map_frame_is_mitsubas_on_every_shape(shape, to_world, lighting):
+    """The raster's own normal mapping reads the map in Mitsuba's shading frame
+    (s along dp/du, t = n x s): the lecture's B = sign (N x T) flipped t where
+    uv is left-handed (Mitsuba's sphere: 1.75x the map's whole effect off).
+    Against Mitsuba's normalmap over a diffuse BSDF at the pixel-centre hits,
+    noise-free (flipping and the shadowing term off: the raster has neither)."""
+    inner = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.7, 0.6, 0.5]}}
+    bsdf = {"type": "normalmap", "normalmap": _bitmap(_normal_map(6, seed=3)), "bsdf": inner,
+            "flip_invalid_normals": False, "use_shadowing_function": False}
+    light = {"bulb": {"type": "point", "position": [0.3, 0.4, 2.5], "intensity": {"type": "rgb", "value": 5.0}}}
+    cam = sensor(origin=(0.2, -0.3, 3.5), target=(0, 0, 0), res=(40, 40), fov=45)
+    sc = scene({"obj": {"type": shape, "to_world": to_world, "bsdf": bsdf}} | light, cam)
+    ref = one_bounce(sc)
+    flat = one_bounce(scene({"obj": {"type": shape, "to_world": to_world, "bsdf": inner}} | light, cam))["color"]
+    m = interior(ref["first"])
+    assert np.abs(flat - ref["color"])[m].mean() > 0.03 * ref["color"][m].mean()       # the map matters
+    ours = raster.render(sc, lighting=lighting).numpy()["color"]
+    # float rounding: measured at most 4.4e-7 at a peak of 0.27
+    assert np.abs(ours - ref["color"])[m].max() <= 1e-5 * ref["color"][m].max()
 
 
 @pytest.mark.parametrize("detail", ["orientation", "depth", "highlight"])
