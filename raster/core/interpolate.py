@@ -43,8 +43,6 @@ class GBuffer:
     ``p``      position; ``ng``: geometric normal; ``n``: shading normal
     ``uv``     texture coordinates; ``dp_du``, ``dp_dv``: position derivatives
     ``bary``   (b1, b2) perspective-correct barycentrics (b0 = 1 - b1 - b2)
-    ``tangent`` interpolated vertex tangent and ``tangent_sign`` (B = sign N x T)
-               where the scene has normal-mapped parts, else None
     ``duv_dx`` uv change per pixel step in x (``duv_dy``: in y), if asked for
     ========== ===============================================================
     """
@@ -61,8 +59,6 @@ class GBuffer:
     dp_du: mi.Vector3f
     dp_dv: mi.Vector3f
     bary: mi.Point2f
-    tangent: object = None
-    tangent_sign: object = None
     duv_dx: object = None
     duv_dy: object = None
 
@@ -241,12 +237,6 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None, near_t=
         ok_d = ok & dr.isfinite(duv_dx.x + duv_dx.y + duv_dy.x + duv_dy.y)
         duv_dx = dr.select(ok_d, duv_dx, 0.0)
         duv_dy = dr.select(ok_d, duv_dy, 0.0)
-    tangent = tangent_sign = None
-    if data.tangents is not None:
-        Tv, Sv = data.tangents, data.tangent_signs
-        tangent = b0 * dr.gather(mi.Vector3f, Tv, i0, valid) + b1 * dr.gather(mi.Vector3f, Tv, i1, valid) + \
-            b2 * dr.gather(mi.Vector3f, Tv, i2, valid)
-        tangent_sign = dr.gather(mi.Float, Sv, i0, valid)
 
     # -- analytic refinement of spheres and disks --------------------------------
     analytic = valid & (kind != 0)
@@ -336,5 +326,5 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None, near_t=
     ns = dr.select(flip, -ns, ns)
     t = dr.select(valid, t, dr.inf)
     return GBuffer(valid=valid, tri=tri, part=part, o=o, d=d, t=t, p=p, ng=ng, n=ns, uv=uv,
-                   dp_du=dp_du, dp_dv=dp_dv, bary=mi.Point2f(b1, b2), tangent=tangent,
-                   tangent_sign=tangent_sign, duv_dx=duv_dx, duv_dy=duv_dy)
+                   dp_du=dp_du, dp_dv=dp_dv, bary=mi.Point2f(b1, b2),
+                   duv_dx=duv_dx, duv_dy=duv_dy)

@@ -51,7 +51,6 @@ import numpy as np
 
 from mitsuba_plugins import ReliefError, attach_scene
 
-from ..surface.tangent import vertex_tangents
 from ..surface.texture import Texture
 from . import support as _support
 from .camera import Camera
@@ -184,8 +183,6 @@ class SceneData:
     environment: object = None
     parts: list = field(default_factory=list)
     has_surface_emitters: bool = False
-    tangents: object = None        # mi.Vector3f per vertex (normal-mapped parts), else None
-    tangent_signs: object = None   # mi.Float per vertex: B = sign * (N x T)
     # what raster.core.topology derives from the geometry, keyed on it; shared by
     # the copies dataclasses.replace makes (other cameras, mirrored geometry)
     geometry_cache: dict = field(default_factory=dict, repr=False, compare=False)
@@ -399,28 +396,6 @@ def _material(shape) -> Material:
     return m
 
 
-def _tangents(data: "SceneData"):
-    """Per-vertex tangent frames (raster.surface.tangent: the lecture's uv-edge solve,
-    angle-weighted, Gram-Schmidt) of the mesh parts that carry a normal map."""
-    mapped = [p for p in data.parts if p.material and p.material.normal_map is not None]
-    if not mapped:
-        return None, None
-    V = dr.width(data.positions[0])
-    T = dr.zeros(mi.Vector3f, V)
-    S = dr.full(mi.Float, 1.0, V)
-    for p in mapped:        # one vectorized solve per normal-mapped part
-        vi = dr.arange(mi.UInt32, p.first_vertex, p.first_vertex + p.vertex_count)
-        ti = dr.arange(mi.UInt32, p.first_triangle, p.first_triangle + p.triangle_count)
-        pos = dr.gather(mi.Point3f, data.positions, vi)
-        uv = dr.gather(mi.Point2f, data.uvs, vi)
-        nrm = dr.gather(mi.Vector3f, data.normals, vi)
-        faces = tuple(dr.gather(mi.UInt32, f, ti) - p.first_vertex for f in data.faces)
-        vt = vertex_tangents(pos, faces, uv, nrm)
-        dr.scatter(T, vt.tangent, vi)
-        dr.scatter(S, vt.sign, vi)
-    return T, S
-
-
 def _light_kind(emitter) -> str:
     flags = int(emitter.flags())
     F = mi.EmitterFlags
@@ -503,5 +478,4 @@ def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
     for k, At in b.attached.items():    # the analytic refinement follows the attached transform
         dr.scatter(data.part_to_world, mi.Matrix4f(At.matrix), mi.UInt32(k))
         dr.scatter(data.part_to_object, dr.rcp(mi.Matrix4f(At.matrix)), mi.UInt32(k))
-    data.tangents, data.tangent_signs = _tangents(data)
     return data

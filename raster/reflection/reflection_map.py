@@ -17,7 +17,7 @@ conductor's complex Fresnel term, plastic's dielectric Fresnel term, times
 ``specular_reflectance``, texture included).  ``L`` is added to what
 :func:`raster.surface.shading.shade` gave (nothing for a conductor, plastic's diffuse
 part).  ``R`` is the lecture's reflection of the view vector about the shading
-normal (the normal-mapped one, raster's tangent frame, in the lambert/phong/
+normal (the normal-mapped one, in Mitsuba's shading frame, in the lambert/phong/
 xtoon/albedo modes); in mode ``bsdf`` it is the direction Mitsuba's BSDF
 samples (its own normal-map wrappers perturb the frame).
 

@@ -40,9 +40,9 @@ Surface detail in the non-Mitsuba modes (lambert, phong, xtoon, albedo):
   per-pixel uv derivatives of the G-buffer) instead of Mitsuba's bilinear
   ``eval`` (``'mitsuba'``, the default, equals Mitsuba's image).
 * normal maps (``normalmap``/``relief_normalmap`` wrappers): n = 2 rgb - 1 is
-  taken in the lecture's tangent frame (:mod:`raster.surface.tangent`: per-vertex T from
-  the uv edges, interpolated, Gram-Schmidt against N, B = sign N x T) and
-  replaces N.  Mode ``bsdf`` instead runs Mitsuba's own wrapper, bump maps included.
+  taken in Mitsuba's shading frame (s along dp/du, t = n x s, as Mitsuba's
+  ``normalmap`` reads it; :func:`mapped_normals`) and replaces N.  Mode
+  ``bsdf`` instead runs Mitsuba's own wrapper, bump maps included.
 
 ``S_i`` (shadowing, 1 = lit) is an input: ``visibility(light, k, si, ds)`` returns
 an mi.Float per sample for sample ``k`` of ``light`` (None: everything lit).
