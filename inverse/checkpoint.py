@@ -63,20 +63,21 @@ def resume_state(path: str, fingerprint: dict) -> dict:
     return saved
 
 
-def adam_state(opt, key: str) -> dict:
-    """Adam's step count and moments for ``key`` as checkpoint entries.
+def adam_state(opt, key: str, prefix: str = "adam") -> dict:
+    """Adam's step count and moments for ``key`` as checkpoint entries
+    ``{prefix}_t``, ``{prefix}_m``, ``{prefix}_v``.
     (drjit.opt.Adam keeps (value, promoted, lr, (t, m_t, v_t, v_max)) per key.)"""
     _, _, _, (t, m, v, _) = opt.state[key]
     t = np.asarray(t).ravel()
-    return {"adam_t": int(t[0]) if t.size else 0,
-            "adam_m": np.array(m, dtype=np.float32).ravel(), "adam_v": np.array(v, dtype=np.float32).ravel()}
+    return {f"{prefix}_t": int(t[0]) if t.size else 0,
+            f"{prefix}_m": np.array(m, dtype=np.float32).ravel(), f"{prefix}_v": np.array(v, dtype=np.float32).ravel()}
 
 
-def restore_adam_state(opt, key: str, saved: dict) -> None:
+def restore_adam_state(opt, key: str, saved: dict, prefix: str = "adam") -> None:
     """Put the moments that :func:`adam_state` saved back into ``opt`` (whose
     ``key`` already holds the saved value)."""
     import mitsuba as mi
     value, promoted, lr, (_, _, _, vmax) = opt.state[key]
     opt.state[key] = (value, promoted, lr,
-                      (mi.UInt32(int(saved["adam_t"])), mi.Float(np.asarray(saved["adam_m"]).ravel()),
-                       mi.Float(np.asarray(saved["adam_v"]).ravel()), vmax))
+                      (mi.UInt32(int(saved[f"{prefix}_t"])), mi.Float(np.asarray(saved[f"{prefix}_m"]).ravel()),
+                       mi.Float(np.asarray(saved[f"{prefix}_v"]).ravel()), vmax))

@@ -65,6 +65,8 @@ def _validate(scene, target, param, init, method, checkpoint_every, checkpoint, 
                           f"got {type(params[param]).__name__} of {param_size(params[param])} values")
     target = checked_target(target, scene.sensors()[0], "fit_ior: target")
     try:
+        if isinstance(init, (bool, np.bool_, str)):
+            raise TypeError
         init = float(init)
     except (TypeError, ValueError):
         raise ReliefError(f"fit_ior: init: expected a number, got {init!r}") from None
@@ -117,6 +119,9 @@ def _integrator(scene, integrator, max_depth, method):
     import mitsuba_plugins
     mitsuba_plugins.register()
     if integrator is not None:
+        if not isinstance(integrator, mi.Integrator):
+            raise ReliefError(f"fit_ior: integrator: expected a Mitsuba integrator (mi.load_dict"
+                              f"({{'type': 'path'}})), got {integrator!r}")
         return integrator
     if method == "scan":
         # derivative-free: Mitsuba's own path tracer (measured: compiles in a

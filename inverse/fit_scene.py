@@ -26,6 +26,7 @@ none for a point light's ``position``).  Progress with tqdm, checkpoints (.npz, 
 from __future__ import annotations
 
 import hashlib
+import inspect
 import math
 import time
 
@@ -36,7 +37,7 @@ import numpy as np
 import raster
 from mitsuba_plugins import ReliefError
 
-from .checkpoint import load_checkpoint, save_checkpoint
+from .checkpoint import adam_state, load_checkpoint, restore_adam_state, save_checkpoint
 from .result import FitResult
 from .targets import checked_target
 
@@ -150,6 +151,16 @@ def fit_scene(scene, targets, params: dict, *, iterations: int = 100, lr: float 
         raise ReliefError(f"fit_scene: lr: expected a finite number > 0, got {lr!r}")
     if (checkpoint_every or resume) and not checkpoint:
         raise ReliefError("fit_scene: checkpoint: a checkpoint path is needed for checkpoint_every/resume")
+    from raster.shadows.passes import SHADOWS
+    if shadows not in SHADOWS:
+        raise ReliefError(f"fit_scene: shadows: expected one of {', '.join(SHADOWS)}, got {shadows!r}")
+    if raster_options is not None and not isinstance(raster_options, dict):
+        raise ReliefError(f"fit_scene: raster_options: expected a dict of raster.render options, got {raster_options!r}")
+    taken = set(inspect.signature(raster.render).parameters) - {"scene", "sensor", "spp", "shadows"}
+    unknown = sorted(set(raster_options or {}) - taken)
+    if unknown:
+        raise ReliefError(f"fit_scene: raster_options: {', '.join(map(repr, unknown))} not an option of "
+                          f"raster.render (sensor, spp and shadows are fit_scene's own)")
     imgs = _targets(scene, targets)
     tp = mi.traverse(scene)
     latents = [_Latent(tp, k, how) for k, how in params.items()]
@@ -166,8 +177,14 @@ def fit_scene(scene, targets, params: dict, *, iterations: int = 100, lr: float 
         if saved.get("fingerprint") != fingerprint:
             raise ReliefError(f"{checkpoint}: checkpoint of another fit ({saved.get('fingerprint')}), "
                               f"not of this one ({fingerprint})")
+        if any(f"adam{i}_t" not in saved for i in range(len(latents))):
+            raise ReliefError(f"{checkpoint}: checkpoint without the optimiser's state (written by an "
+                              "earlier relief): resuming it would not continue the same fit; start afresh")
         for i in range(len(latents)):
             opt[f"x{i}"] = mi.Float(np.asarray(saved[f"x{i}"], np.float32))
+            # Adam's step count and moments too: a fresh Adam's first step is lr
+            # in every coordinate, which the uninterrupted fit does not take
+            restore_adam_state(opt, f"x{i}", saved, prefix=f"adam{i}")
         history, step, renders, t_before = saved["history"], int(saved["step"]), int(saved["renders"]), \
             float(saved["seconds"])
     targets_t = [mi.TensorXf(t) for t in imgs]
@@ -178,6 +195,8 @@ def fit_scene(scene, targets, params: dict, *, iterations: int = 100, lr: float 
 
     def state():
         s = {f"x{i}": np.array(opt[f"x{i}"]) for i in range(len(latents))}
+        for i in range(len(latents)):
+            s.update(adam_state(opt, f"x{i}", prefix=f"adam{i}"))
         s.update(step=step, renders=renders, seconds=t_before + time.time() - t0, history=history,
                  fingerprint=fingerprint)
         return s
@@ -219,4 +238,4 @@ def fit_scene(scene, targets, params: dict, *, iterations: int = 100, lr: float 
             lat.apply(tp, mi.Float(dr.detach(opt[f"x{i}"])))
         tp.update()
     return FitResult(value=current(), history=history, renders=renders, seconds=t_before + time.time() - t0,
-                     method="adam", converged=False, message=f"{step} Adam steps")
+                     method="adam", converged=False, status="budget", message=f"{step} Adam steps")

@@ -97,9 +97,14 @@ def test_checkpoint_and_resume(tmp_path):
     ck = str(tmp_path / "ck.npz")
     kw = dict(lr=0.05, checkpoint=ck, checkpoint_every=1)
     a = inverse.fit_scene(_scene(TRUTH), [target], {"lamp.position": "value"}, iterations=2, **kw)
-    b = inverse.fit_scene(_scene(TRUTH), [target], {"lamp.position": "value"}, iterations=3, resume=True, **kw)
-    assert [h["step"] for h in b.history] == [1, 2, 3]
+    b = inverse.fit_scene(_scene(TRUTH), [target], {"lamp.position": "value"}, iterations=4, resume=True, **kw)
+    whole = inverse.fit_scene(_scene(TRUTH), [target], {"lamp.position": "value"}, iterations=4, lr=0.05)
+    assert [h["step"] for h in b.history] == [1, 2, 3, 4]
     assert b.history[:2] == a.history
+    # the resumed fit is the uninterrupted one (Adam's moments restored)
+    assert [h["value"] for h in b.history] == [h["value"] for h in whole.history]
+    np.testing.assert_array_equal(b.value["lamp.position"], whole.value["lamp.position"])
+    assert b.status == whole.status == "budget" and not b.converged
     with pytest.raises(ReliefError, match="another fit"):
         inverse.fit_scene(_scene(TRUTH), [target], {"lamp.position": "value"}, iterations=3, resume=True,
                           checkpoint=ck, lr=0.01)
@@ -118,7 +123,10 @@ def test_bad_input():
                       (dict(lr=-1.0), "lr: expected a finite number > 0, got -1.0"),
                       (dict(lr=float("inf")), "lr: expected a finite number > 0"),
                       (dict(spp=0), "spp: expected an integer >= 1, got 0"),
-                      (dict(spp=3), r"spp: expected a square \(1, 4, 9, ...\), got 3")]:
+                      (dict(spp=3), r"spp: expected a square \(1, 4, 9, ...\), got 3"),
+                      (dict(shadows="soft"), r"^fit_scene: shadows: expected one of"),
+                      (dict(raster_options={"bogus": 1}), r"^fit_scene: raster_options: 'bogus' not an option"),
+                      (dict(raster_options={"spp": 4}), r"^fit_scene: raster_options: 'spp' not an option")]:
         with pytest.raises(ReliefError, match=match):
             inverse.fit_scene(sc, [target], {"lamp.position": "value"}, **kw)
 
