@@ -211,6 +211,10 @@ def gbuffer(data, valid, tri, o, d, fallback_t=None, differentials=None, near_t=
         uv2 = dr.gather(mi.Point2f, UV, i2, has_uv)
     else:   # what those gathers would read
         uv0 = uv1 = uv2 = dr.zeros(mi.Point2f, dr.width(valid))
+    # A mesh without texture coordinates: Mitsuba's uv are the barycentrics
+    # (b1, b2), and then dp/du, dp/dv the edges p1 - p0, p2 - p0
+    uv1 = dr.select(has_uv, uv1, mi.Point2f(1.0, 0.0))
+    uv2 = dr.select(has_uv, uv2, mi.Point2f(0.0, 1.0))
     uv = b0 * uv0 + b1 * uv1 + b2 * uv2
     du0, du1 = uv1 - uv0, uv2 - uv0
     uvdet = du0.x * du1.y - du0.y * du1.x

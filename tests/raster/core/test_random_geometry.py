@@ -21,7 +21,7 @@ from _rayref import T, primary_rays, ray_cast
 
 DEPTH_REL_COS = 1e-6      # relative depth error x |cos(incidence)| (measured 3.6e-7 vs Mitsuba, 2.5e-7 exact)
 NORMAL_1_MINUS_COS = 3e-7
-UV_ABS = 1e-4             # spheres and disks, |cos| > 0.05 (measured 3.9e-5)
+UV_ABS = 1e-4             # spheres, disks and meshes, |cos| > 0.05 (measured 3.9e-5)
 SCENES = 24
 
 
@@ -157,7 +157,8 @@ def test_random_scenes_match_ray_casts_and_exact_hits():
                 rel = np.abs(f["depth"][m][ok] - exact[ok]) / exact[ok]
                 assert (rel * cos[m][ok]).max(initial=0) <= DEPTH_REL_COS, (seed, kind, (rel * cos[m][ok]).max())
                 checked["exact"] += int(ok.sum())
-            if kind in ("sphere", "disk"):
+            # meshes: their texture coordinates, or without any Mitsuba's barycentrics (b1, b2)
+            if kind in ("sphere", "disk") or shape.is_mesh():
                 g = m & (cos > 0.05)
                 du = np.abs(f["uv"][g] - ref["uv"][g])
                 du[..., 0] = np.minimum(du[..., 0], np.abs(1 - du[..., 0]))    # u wraps at phi = 0
