@@ -27,24 +27,52 @@ def _create_beside(folder: str, suffix: str) -> str:
     raise FileExistsError(f"{folder}: no free temporary file name")
 
 
+def _cannot_write(path: str, e: OSError) -> ReliefError:
+    return ReliefError(f"{path}: cannot write: {e.strerror or e}")
+
+
+@contextlib.contextmanager
+def atomic_paths(paths, suffixes=None):
+    """Yield one temporary path beside each of ``paths`` (ending in its
+    suffix, default the path's extension); rename them all onto ``paths``
+    once the block has written them, else remove them: a failure leaves none
+    of the files (a filesystem error is a ReliefError naming the file)."""
+    paths = [os.fspath(p) for p in paths]
+    suffixes = suffixes or [os.path.splitext(p)[1] for p in paths]
+    tmps = []
+    try:
+        for path, suffix in zip(paths, suffixes):
+            if os.path.isdir(path):
+                raise ReliefError(f"{path}: cannot write: it is a folder")
+            folder = os.path.dirname(os.path.abspath(path))
+            try:
+                os.makedirs(folder, exist_ok=True)
+                tmps.append(_create_beside(folder, suffix))
+            except (FileExistsError, NotADirectoryError) as e:
+                raise ReliefError(f"{path}: cannot write: {folder} is not a folder") from e
+            except OSError as e:
+                raise _cannot_write(path, e) from e
+        yield list(tmps)
+        for tmp, path in zip(tmps, paths):
+            try:
+                with contextlib.suppress(FileNotFoundError):
+                    # overwriting keeps the old file's mode, as open(path, "w") would
+                    os.chmod(tmp, stat.S_IMODE(os.stat(path).st_mode))
+                os.replace(tmp, path)
+            except OSError as e:
+                raise _cannot_write(path, e) from e
+    except BaseException:
+        for tmp in tmps:
+            with contextlib.suppress(FileNotFoundError):
+                os.remove(tmp)
+        raise
+
+
 @contextlib.contextmanager
 def atomic_path(path: str, suffix: str | None = None):
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    suffix = suffix if suffix is not None else os.path.splitext(path)[1]
-    tmp = _create_beside(folder, suffix)
-    try:
+    with atomic_paths([path], None if suffix is None else [suffix]) as (tmp,):
         yield tmp
-        with contextlib.suppress(FileNotFoundError):
-            # overwriting keeps the old file's mode, as open(path, "w") would
-            os.chmod(tmp, stat.S_IMODE(os.stat(path).st_mode))
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.remove(tmp)
-        raise
 
 
 def _as_image(img) -> np.ndarray:
@@ -58,20 +86,35 @@ def _as_image(img) -> np.ndarray:
 
 def write_exr(path: str, img) -> None:
     """Write a float32 EXR (RGB for 3 channels, Y for 1, else channels 0..C-1)."""
-    import OpenEXR
-    arr = _as_image(img)
+    with atomic_path(path) as tmp:
+        write_exr_channels(tmp, _exr_channels(_as_image(img)))
+
+
+def _exr_channels(arr) -> dict:
     c = arr.shape[2]
     if c == 3:
-        channels = {"RGB": arr}
-    elif c == 4:
-        channels = {"RGBA": arr}
-    elif c == 1:
-        channels = {"Y": arr[..., 0]}
-    else:
-        channels = {str(i): np.ascontiguousarray(arr[..., i]) for i in range(c)}
-    with atomic_path(path) as tmp:
-        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
-                     channels).write(tmp)
+        return {"RGB": arr}
+    if c == 4:
+        return {"RGBA": arr}
+    if c == 1:
+        return {"Y": np.ascontiguousarray(arr[..., 0])}
+    return {str(i): np.ascontiguousarray(arr[..., i]) for i in range(c)}
+
+
+def write_exr_channels(path: str, channels: dict) -> None:
+    """An EXR of named float32 channels at ``path`` (written in place: give it
+    a temporary path of :func:`atomic_paths`)."""
+    import OpenEXR
+    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, channels).write(path)
+
+
+def write_exr_with_preview(path: str, channels: dict, preview_image) -> list[str]:
+    """The EXR ``path`` of ``channels`` and its PNG preview beside it: both or neither."""
+    preview = os.path.splitext(path)[0] + ".png"
+    with atomic_paths([path, preview]) as (tmp, tmp_png):
+        write_exr_channels(tmp, channels)
+        _png_to(tmp_png, preview_image)
+    return [path, preview]
 
 
 def read_exr(path: str) -> np.ndarray:
@@ -126,9 +169,13 @@ def to_png8(img, exposure: float = 0.0) -> np.ndarray:
 
 def write_png(path: str, img, exposure: float = 0.0) -> None:
     """Tone-mapped preview: exposure, clamp, sRGB, 8 bit."""
-    from PIL import Image
     with atomic_path(path) as tmp:
-        Image.fromarray(to_png8(img, exposure)).save(tmp, format="PNG")
+        _png_to(tmp, img, exposure)
+
+
+def _png_to(path: str, img, exposure: float = 0.0) -> None:
+    from PIL import Image
+    Image.fromarray(to_png8(img, exposure)).save(path, format="PNG")
 
 
 def write_image(path: str, img) -> list[str]:
@@ -140,7 +187,4 @@ def write_image(path: str, img) -> list[str]:
         return [path]
     if not path.lower().endswith(".exr"):
         raise ReliefError(f"{path}: expected an output file ending in .exr or .png")
-    write_exr(path, img)
-    preview = os.path.splitext(path)[0] + ".png"
-    write_png(preview, img)
-    return [path, preview]
+    return write_exr_with_preview(path, _exr_channels(_as_image(img)), img)

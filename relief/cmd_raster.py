@@ -102,9 +102,8 @@ def _parse_aovs(spec: str) -> list[str]:
 def write_layers(path: str, color, layers: dict) -> list[str]:
     """One EXR with R, G, B and the named layers, plus a PNG preview of the colour."""
     import numpy as np
-    import OpenEXR
 
-    from mitsuba_plugins.imageio import atomic_path, write_image, write_png
+    from mitsuba_plugins.imageio import write_exr_with_preview, write_image
     if not layers:
         return write_image(path, color)
     if not path.lower().endswith(".exr"):
@@ -116,12 +115,7 @@ def write_layers(path: str, color, layers: dict) -> list[str]:
         arr = arr[..., None] if arr.ndim == 2 else arr
         for i, c in enumerate(AOVS[name]):
             channels[f"{name}.{c}"] = np.ascontiguousarray(arr[..., i])
-    with atomic_path(path) as tmp:
-        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
-                     channels).write(tmp)
-    preview = os.path.splitext(path)[0] + ".png"
-    write_png(preview, color)
-    return [path, preview]
+    return write_exr_with_preview(path, channels, color)
 
 
 def run(args):

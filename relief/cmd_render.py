@@ -1,6 +1,7 @@
 """``relief render SCENE -o out.exr``: path-trace with Mitsuba, write EXR + PNG preview."""
 from __future__ import annotations
 
+from .load_errors import one_line
 from .option_checks import integer, seed_option
 from .scene_args import add_scene_args, load_scene
 
@@ -40,6 +41,12 @@ def run(args):
     integer(args, "spp", 1)
     seed_option(args)
     scene = load_scene(args.scene, args.variant)
-    img = render_with_progress(scene, args.spp, args.seed)
+    from mitsuba_plugins import ReliefError
+    try:
+        img = render_with_progress(scene, args.spp, args.seed)
+    except ReliefError:
+        raise
+    except Exception as e:      # Mitsuba's own (e.g. "No integrator specified!"), in one line
+        raise ReliefError(one_line(e, args.scene)) from None
     for path in write_image(args.output, img):
         print(path)
