@@ -73,7 +73,10 @@ def test_constant_height_map_is_the_builtins_surface_or_unperturbed_where_it_bre
     ours = np.array(mi.render(_wall_scene(obj, {"type": "relief_bumpmap", "height": bitmap(flat),
                                                 "bsdf": nb}), seed=1))
     assert plain.mean() > 0.05
-    assert_same_image(ours, plain)
+    # float rounding of the local-x frame, which the anisotropic lobe (alpha_u
+    # 0.05) magnifies: measured 2e-6 on the CI machine, 1.4e-5 (11 of 256
+    # pixels) on an AVX-512 one
+    assert_same_image(ours, plain, rtol=5e-5)
     if nested == "roughplastic":   # the measured failure of the built-in
         builtin = np.array(mi.render(_wall_scene(obj, {"type": "bumpmap", "height": bitmap(flat),
                                                        "bsdf": nb}), seed=1))
