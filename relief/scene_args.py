@@ -17,7 +17,12 @@ def add_scene_args(p, variant=True):
 
 def load_scene(spec: str, variant: str | None = None, **params):
     """Activate the variant, register relief's plugins (and inverse's
-    relief_specular, which scenes such as ``glass`` name) and load the scene."""
+    relief_specular, which scenes such as ``glass`` name) and load the scene,
+    with Mitsuba's shape merging off (``optimize=False``): merging shapes of one
+    BSDF drops their ids and puts the merged mesh at a place in
+    ``scene.shapes()`` that changes from run to run (measured: 4 orders in 8
+    loads of one file), and shape indices, ids and the order of area lights
+    follow that list."""
     import mitsuba as mi
     import inverse
     inverse.register(variant)
@@ -25,11 +30,11 @@ def load_scene(spec: str, variant: str | None = None, **params):
         if not os.path.isfile(spec):
             raise ReliefError(f"{spec}: no such scene file")
         try:
-            scene = mi.load_file(spec, **params)
+            scene = mi.load_file(spec, optimize=False, **params)
         except Exception as e:
             raise ReliefError(one_line(e, spec)) from None
     else:
         import scenes
-        scene = mi.load_dict(scenes.build(spec, **params))
+        scene = mi.load_dict(scenes.build(spec, **params), optimize=False)
     attach_scene(scene)
     return scene
