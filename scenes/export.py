@@ -83,7 +83,10 @@ def export_xml(scene_dict: dict, path: str) -> list[str]:
     from mitsuba_plugins.imageio import atomic_path
     folder = os.path.dirname(os.path.abspath(path))
     pending: list = []
-    d = _stand_in(_externalize(scene_dict, folder, "", pending))
+    # files named after the XML too: two scenes exported into one folder (the
+    # CLI's default out/) would otherwise overwrite each other's env.bitmap.exr
+    stem = os.path.splitext(os.path.basename(path))[0]
+    d = _stand_in(_externalize(scene_dict, folder, f"{stem}.", pending))
     state = mi.parser.parse_dict(mi.parser.ParserConfig(mi.variant()), d)
     text = _restore_python_plugins(mi.parser.write_string(state))
 

@@ -35,6 +35,20 @@ def test_xml_export_renders_like_the_dict(tmp_path, name):
     assert np.abs(a - b).mean() <= 1e-6 * a.max()
 
 
+def test_scenes_exported_into_one_folder_keep_their_own_textures(tmp_path):
+    """`relief scene` writes every builder to out/ by default: textures are
+    named after the XML (glass's sky was overwritten by glossy_detail's
+    env.bitmap.exr: 2.26 off)."""
+    names = [n for n in scenes.names() if n in ("default", "glass", "glossy_detail")]
+    kws = {n: SMALL.get(n, {"res": (32, 24), "spp": 2}) for n in names}
+    for n in names:
+        export_xml(scenes.build(n, **kws[n]), str(tmp_path / f"{n}.xml"))
+    for n in names:
+        a = np.array(mi.render(mi.load_dict(scenes.build(n, **kws[n])), seed=3))
+        b = np.array(mi.render(mi.load_file(str(tmp_path / f"{n}.xml")), seed=3))
+        assert np.abs(a - b).mean() <= 1e-6 * a.max(), n
+
+
 @pytest.mark.parametrize("name", ["default", "glass"])
 def test_xml_export_keeps_traverse_keys(tmp_path, name):
     export_xml(scenes.build(name), str(tmp_path / "s.xml"))
@@ -54,7 +68,7 @@ def test_cli_writes_glass_in_a_fresh_process_and_it_renders_like_the_dict(tmp_pa
                         "scene", "glass", "-o", str(out)], cwd=ROOT, env=env, capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == [str(tmp_path / "textures" / "env.bitmap.exr"), str(out)]
+    assert r.stdout.split() == [str(tmp_path / "textures" / "glass.env.bitmap.exr"), str(out)]
     assert 'integrator type="relief_specular"' in out.read_text()
     a = np.array(mi.render(mi.load_dict(scenes.build("glass")), spp=2, seed=3))
     b = np.array(mi.render(mi.load_file(str(out)), spp=2, seed=3))
