@@ -20,7 +20,7 @@ def add_parser(sub):
                    help="output .exr (a .png preview is written beside it) or .png")
     p.add_argument("--spp", type=int, default=1, help="samples per pixel, a square: 1, 4, 9, 16, ... (default 1)")
     p.add_argument("--aov", default="", help="comma-separated extra layers: " + ", ".join(AOVS))
-    p.add_argument("--shading", default="lambert", help="lambert (default), bsdf, phong or albedo")
+    p.add_argument("--shading", default="lambert", help="lambert (default), bsdf, phong, xtoon or albedo")
     p.add_argument("--sensor", type=int, default=0, help="index of the scene's sensor (default 0)")
     p.add_argument("--cull", default=None, choices=("back", "front"), help="face culling (default none)")
     p.add_argument("--transparency", default="exact", choices=("sorted", "multipass", "peel", "exact", "none"),
@@ -82,6 +82,18 @@ def _render_shadowed(scene, args, **kw):
                                    slope_bias=args.shadow_slope_bias, back_faces=args.shadow_back_faces,
                                    pcf=args.pcf)
     if args.mirror is not None:
+        # raster.mirror.render draws the mirror scene opaque, unculled, without
+        # reflection maps: refuse what it would silently ignore
+        ignored = [flag for flag, given in (("--cull", args.cull is not None),
+                                            ("--transparency", args.transparency != "exact"),
+                                            ("--layers", args.layers != 8),
+                                            ("--reflections", args.reflections != "env"),
+                                            ("--cubemap-size", args.cubemap_size != 64),
+                                            ("--lighting", args.lighting != "world")) if given]
+        if ignored:
+            from mitsuba_plugins import ReliefError
+            raise ReliefError(f"--mirror: {', '.join(ignored)} cannot be combined with a planar mirror "
+                              "(raster.mirror.render has no such option)")
         m = int(args.mirror) if args.mirror.isdigit() else args.mirror
         return mirror.render(scene, m, method=args.mirror_method, spp=args.spp, shading=args.shading,
                              shadows=args.shadows, shadow_map=settings, sensor=args.sensor,

@@ -11,7 +11,7 @@ def add_parser(sub):
     add_scene_args(p)
     p.add_argument("-o", "--output", default="out/render.exr", help="output .exr (a .png preview is written beside it)")
     p.add_argument("--spp", type=int, default=None, help="samples per pixel (default: the scene's sampler)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first pass (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0); the render is the mean of up to 8 passes, pass i at Mitsuba seed (seed * 1000003 + i) mod 2^32")
     p.set_defaults(func=run)
 
 

@@ -153,3 +153,13 @@ def test_bad_mirrors_are_refused(mirror_scene):
             mr.render(sc, "mirror", reflectance=bad)
     with pytest.raises(ReliefError, match="method"):
         mr.render(sc, "mirror", method="fancy")
+
+
+def test_cli_refuses_options_a_mirror_render_would_ignore(tmp_path, capsys):
+    from relief.cli import main
+    out = tmp_path / "m.exr"
+    for extra in (["--cull", "front"], ["--lighting", "tangent"], ["--reflections", "none"]):
+        assert main(["raster", "mirror", "--mirror", "mirror", "-o", str(out), *extra]) == 2
+        err = capsys.readouterr().err
+        assert f"--mirror: {extra[0]} cannot be combined with a planar mirror" in err and "Traceback" not in err
+        assert not out.exists()
