@@ -22,6 +22,10 @@ from mitsuba_plugins import ReliefError
 DRAWN = ("Sphere", "Disk", "Cylinder", "Instance")
 GROUP = "ShapeGroup"
 FILTERS = ("BoxFilter", "TentFilter", "GaussianFilter")
+# emitter classes the shading handles (relief's Python emitters, relief_envmap
+# and relief_cubemap, are recognised by their module)
+LIT_BY = ("PointLight", "SpotLight", "DirectionalEmitter", "AreaLight", "EnvironmentMapEmitter",
+          "ConstantBackgroundEmitter")
 
 
 class RasterWarning(UserWarning):
@@ -75,6 +79,12 @@ def check(scene, sensor, strict: bool = False):
             if m is not None:
                 dropped.append(f"{where}: its {side} medium ({m.class_name()}) is ignored (the rasterizer "
                                "draws surfaces only; no absorption or scattering)")
+    for k, emitter in enumerate(scene.emitters()):
+        if emitter.class_name() not in LIT_BY and not type(emitter).__module__.startswith("mitsuba_plugins"):
+            # e.g. a projector was shaded as a point light, a sunsky's sun missed (0.23x)
+            refused.append(f"{name(emitter, 'emitter', k)}: the rasterizer lights with point, spot, "
+                           f"directional, area, envmap, constant, relief_envmap and relief_cubemap "
+                           f"emitters, not {emitter.class_name()}")
     med = sensor.get_medium() if hasattr(sensor, "get_medium") else None
     if med is not None:
         dropped.append(f"{name(sensor, 'sensor', 0)}: its medium ({med.class_name()}) is ignored")

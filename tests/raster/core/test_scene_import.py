@@ -112,3 +112,28 @@ def test_unsupported_objects_are_all_named():
     assert "'box'" in texts[0] and "exterior medium" in texts[0]
     with pytest.raises(ReliefError, match="interior medium"):
         raster.render(fog, strict=True)
+
+
+def test_emitters_the_shading_cannot_handle_are_refused():
+    """A projector was shaded as a point light (a smooth bump where Mitsuba
+    lights a sharp block), a sunsky without its sun (0.23x Mitsuba's light),
+    a directional area emitter as a diffuse one: all refused, by id and type;
+    relief's own emitters pass."""
+    import pytest
+    import mitsuba as mi
+    from mitsuba_plugins import ReliefError
+    from _rayref import sensor
+    ones = lambda shape: mi.Bitmap(np.ones(shape, np.float32))  # noqa: E731
+    base = {"type": "scene", "sensor": sensor(res=(8, 8)), "floor": {"type": "rectangle"}}
+    refused = {"projector": {"type": "projector", "irradiance": {"type": "bitmap", "bitmap": ones((4, 4, 3))}},
+               "sky": {"type": "sunsky"}}
+    sc = mi.load_dict({**base, **refused,
+                       "panel": {"type": "rectangle", "emitter": {"type": "directionalarea", "radiance": 1.0}}})
+    with pytest.raises(ReliefError) as e:
+        raster.render(sc)
+    msg = str(e.value)
+    assert "emitter 'projector' (Projector)" in msg and "emitter 'sky' (SunskyEmitter)" in msg
+    assert "(DirectionalArea" in msg
+    for ok in ({"type": "relief_envmap", "bitmap": ones((4, 8, 3))}, {"type": "constant"},
+               {"type": "spot"}, {"type": "directional"}):
+        raster.render(mi.load_dict({**base, "light": ok}))
