@@ -101,30 +101,38 @@ def test_single_interface_plane_from_inside_total_internal_reflection():
     assert err < 0.9 * noise, (err, noise)
 
 
-def test_two_interfaces_slab_matches_mitsuba_depth_3():
-    slab = {"type": "cube", "to_world": T().rotate([1, 0, 0], -25).rotate([0, 1, 0], 20).scale([3, 3, 0.15]),
-            "bsdf": _glass()}
-    sc = _scene({"slab": slab}, origin=(0.2, 0.5, 3.0), target=(0, 0, 0), max_depth=3)
-    rc = ray_cast(sc)
-    inner = interior(rc["shape_index"], rc["normal"])
-    assert inner.sum() > 0.5 * inner.size
-    err, noise, _, _ = _compare(sc, inner)
-    print(f"err/noise {err / noise:.2f}")
-    assert err < 0.9 * noise, (err, noise)
+def _slab(bsdf):
+    return {"type": "cube", "to_world": T().rotate([1, 0, 0], -25).rotate([0, 1, 0], 20).scale([3, 3, 0.15]),
+            "bsdf": bsdf}
 
 
-def test_two_interfaces_sphere_matches_mitsuba_depth_3_and_reports_internal_reflections():
-    ball = {"type": "sphere", "radius": 0.8, "bsdf": _glass()}
-    sc = _scene({"ball": ball}, origin=(0, 0.3, 3.0), target=(0, 0, 0), max_depth=3, res=(24, 24), fov=35)
+def _ball_scene(bsdf, max_depth=3, spp=256):
+    return _scene({"ball": {"type": "sphere", "radius": 0.8, "bsdf": bsdf}}, origin=(0, 0.3, 3.0), target=(0, 0, 0),
+                  max_depth=max_depth, res=(24, 24), fov=35, spp=spp)
+
+
+def _assert_within_noise(sc, least):
+    """Our image against Mitsuba's over the object's interior pixels (at least
+    ``least`` of them): mean error below 0.9x the spread between two seeds
+    (an unbiased estimate is at 1/sqrt 2 of it). Returns (ours, the pixels)."""
     rc = ray_cast(sc)
     inner = interior(rc["shape_index"], rc["normal"]) & (rc["shape_index"] == 0)
-    assert inner.sum() > 80
+    assert inner.sum() > least
     err, noise, ours, _ = _compare(sc, inner)
     print(f"err/noise {err / noise:.2f}")
     assert err < 0.9 * noise, (err, noise)
+    return ours, inner
+
+
+def test_two_interfaces_slab_matches_mitsuba_depth_3():
+    sc = _scene({"slab": _slab(_glass())}, origin=(0.2, 0.5, 3.0), target=(0, 0, 0), max_depth=3)
+    _assert_within_noise(sc, 240)        # half the 24 x 20 image
+
+
+def test_two_interfaces_sphere_matches_mitsuba_depth_3_and_reports_internal_reflections():
+    ours, inner = _assert_within_noise(_ball_scene(_glass()), 80)
     # a full path tracer also follows light reflected inside the ball
-    full = np.array(mi.render(_scene({"ball": ball}, origin=(0, 0.3, 3.0), target=(0, 0, 0), max_depth=32,
-                                     res=(24, 24), fov=35, spp=256), seed=0))
+    full = np.array(mi.render(_ball_scene(_glass(), max_depth=32), seed=0))
     rel = np.abs(full - ours)[inner].mean() / full[inner].mean()
     print(f"sphere: raster (2 interfaces) vs full path tracing: {rel:.1%} mean relative difference")
     assert rel < 0.2
@@ -144,18 +152,10 @@ def test_textured_transmittance_is_met_at_entry_and_exit(kind, shape):
     0.23 off on average where two seeds differ by 0.014)."""
     glass = {**_glass(kind), "specular_transmittance": _KT}
     if shape == "sphere":
-        obj = {"type": "sphere", "radius": 0.8, "bsdf": glass}
-        sc = _scene({"obj": obj}, origin=(0, 0.3, 3.0), target=(0, 0, 0), max_depth=3, res=(24, 24), fov=35)
+        sc = _ball_scene(glass)
     else:
-        obj = {"type": "cube", "to_world": T().rotate([1, 0, 0], -25).rotate([0, 1, 0], 20).scale([3, 3, 0.15]),
-               "bsdf": glass}
-        sc = _scene({"obj": obj}, origin=(0.2, 0.5, 3.0), target=(0, 0, 0), max_depth=3)
-    rc = ray_cast(sc)
-    inner = interior(rc["shape_index"], rc["normal"]) & (rc["shape_index"] == 0)
-    assert inner.sum() > 80
-    err, noise, _, _ = _compare(sc, inner)
-    print(f"err/noise {err / noise:.2f}")
-    assert err < 0.9 * noise, (err, noise)
+        sc = _scene({"slab": _slab(glass)}, origin=(0.2, 0.5, 3.0), target=(0, 0, 0), max_depth=3)
+    _assert_within_noise(sc, 80)
 
 
 def test_relief_envmap_is_refracted_like_envmap():
