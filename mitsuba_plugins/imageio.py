@@ -178,6 +178,12 @@ def _png_to(path: str, img, exposure: float = 0.0) -> None:
     Image.fromarray(to_png8(img, exposure)).save(path, format="PNG")
 
 
+def check_image_path(path: str) -> None:
+    """What :func:`write_image` accepts, said before any work is done."""
+    if not os.fspath(path).lower().endswith((".exr", ".png")):
+        raise ReliefError(f"{path}: expected an output file ending in .exr or .png")
+
+
 def write_image(path: str, img) -> list[str]:
     """Write ``path`` (.exr, or .png) and, for an EXR, a PNG preview beside it.
     Returns the paths written."""
@@ -185,6 +191,5 @@ def write_image(path: str, img) -> list[str]:
     if path.lower().endswith(".png"):
         write_png(path, img)
         return [path]
-    if not path.lower().endswith(".exr"):
-        raise ReliefError(f"{path}: expected an output file ending in .exr or .png")
+    check_image_path(path)
     return write_exr_with_preview(path, _exr_channels(_as_image(img)), img)

@@ -131,8 +131,10 @@ def write_layers(path: str, color, layers: dict) -> list[str]:
 
 
 def run(args):
+    from mitsuba_plugins.imageio import check_image_path
     aovs = _parse_aovs(args.aov)
     check_numbers(args)
+    check_image_path(args.output)
     scene = load_scene(args.scene, args.variant)
     frame = _render_shadowed(scene, args, spp=args.spp, shading=args.shading, sensor=args.sensor, cull=args.cull,
                           transparency=None if args.transparency == "none" else args.transparency,

@@ -37,9 +37,10 @@ def render_with_progress(scene, spp=None, seed=0, passes=None, desc="render"):
 
 
 def run(args):
-    from mitsuba_plugins.imageio import write_image
+    from mitsuba_plugins.imageio import check_image_path, write_image
     integer(args, "spp", 1)
     seed_option(args)
+    check_image_path(args.output)
     scene = load_scene(args.scene, args.variant)
     from mitsuba_plugins import ReliefError
     try:

@@ -62,3 +62,12 @@ def test_every_seed_in_range_renders(tmp_path):
     out = tmp_path / "r.exr"
     assert main(["render", "glass", "--spp", "1", "--seed", "4294967295", "-o", str(out)]) == 0
     assert out.is_file()
+
+
+@pytest.mark.parametrize("command", ["render", "raster"])
+def test_bad_output_type_is_refused_before_loading(command, tmp_path, capsys):
+    """An output that is neither .exr nor .png (render found it out after rendering)."""
+    out = tmp_path / "x.txt"
+    assert main([command, SCENE, "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"relief {command}: error: {out}: expected an output file ending in .exr or .png"), err
