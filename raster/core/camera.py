@@ -152,6 +152,12 @@ class Camera:
 
     # -- scalar helpers ---------------------------------------------------
     @property
+    def handedness(self) -> float:
+        """-1.0 for a mirroring ``to_world`` (Mitsuba accepts look_at(...) @
+        scale([-1, 1, 1])): it turns every triangle's winding in camera space."""
+        return -1.0 if np.linalg.det(self.to_world[:3, :3]) < 0 else 1.0
+
+    @property
     def origin(self) -> np.ndarray:
         return self.to_world[:3, 3].copy()
 

@@ -34,10 +34,12 @@ triangle agree with it exactly.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from mitsuba_plugins import ReliefError
 
@@ -61,7 +63,8 @@ class Target:
 
     @classmethod
     def for_spp(cls, width: int, height: int, spp: int, rfilter=None) -> "Target":
-        n = int(round(spp ** 0.5)) if isinstance(spp, (int,)) and spp >= 1 else 0
+        whole = isinstance(spp, (int, np.integer)) and not isinstance(spp, (bool, np.bool_))
+        n = math.isqrt(int(spp)) if whole and spp >= 1 else 0
         if n < 1 or n * n != spp:
             raise ReliefError(f"raster: spp: expected a square number (1, 4, 9, 16, ...: an n x n "
                               f"stratified grid per pixel), got {spp!r}")
@@ -313,9 +316,10 @@ def _rasterize_clipped(k0, k1, k2, ktri, camera, target, flip, cull, planes, c,
     x0, x1, x2 = xs
     y0, y1, y2 = ys
     area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
-    # (x/z, y/z) -> (X, Y) preserves orientation iff ax*ay > 0; a triangle whose
-    # normal faces the eye has negative area in (x/z, y/z) (camera looks along +z).
-    facing_sign = 1.0 if camera.ax * camera.ay > 0 else -1.0
+    # (x/z, y/z) -> (X, Y) preserves orientation iff ax*ay > 0, world -> camera
+    # iff to_world is not a mirror; a triangle whose normal faces the eye has
+    # negative area in (x/z, y/z) (camera looks along +z).
+    facing_sign = (1.0 if camera.ax * camera.ay > 0 else -1.0) * camera.handedness
     front = (area * facing_sign) < 0
     ok = dr.isfinite(area) & (area != 0)
     if drop_facing is not None:

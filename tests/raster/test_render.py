@@ -197,7 +197,8 @@ def test_unsupported_shape_and_sensor():
 
 def test_bad_arguments():
     sc = scene({"b": {"type": "sphere"}}, sensor(res=(8, 8)))
-    for kw, msg in (({"spp": 3}, "square"), ({"spp": 0}, "square"), ({"shading": "gouraud"}, "shading"),
+    for kw, msg in (({"spp": 3}, "square"), ({"spp": 0}, "square"), ({"spp": True}, "square"),
+                    ({"spp": 4.0}, "square"), ({"shading": "gouraud"}, "shading"),
                     ({"cull": "sideways"}, "cull"), ({"light_samples": 0}, "light_samples"),
                     ({"sphere_segments": 2}, "sphere_segments"), ({"sensor": 3}, "sensor")):
         with pytest.raises(ReliefError, match=msg):

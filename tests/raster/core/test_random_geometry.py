@@ -1,6 +1,6 @@
 """Depth, normals, uv and shape index of random scenes (spheres given by centre
 and radius or by to_world, disks, open cylinders, cubes, rectangles, convex
-meshes; perspective and orthographic sensors of odd sizes) against Mitsuba ray
+meshes; perspective and orthographic sensors of odd sizes, some mirrored) against Mitsuba ray
 casts through the pixel centres, and the analytic shapes' depth against their
 exact hit in double precision.
 
@@ -71,6 +71,10 @@ def _random_scene(rng):
             analytic[sid] = (kind.replace("_xf", ""), m)
     eye = np.array(_unit(rng.normal(size=3))) * rng.uniform(3, 8)
     tw = T().look_at(origin=eye.tolist(), target=rng.uniform(-0.3, 0.3, 3).tolist(), up=[0, 1, 0])
+    if rng.uniform() < 0.3:
+        # a mirroring camera, which Mitsuba accepts (it turns every winding in
+        # camera space: closed meshes showed their far side)
+        tw = tw @ T().scale([-1, 1, 1])
     film = {"type": "hdrfilm", "width": int(rng.integers(17, 48)), "height": int(rng.integers(17, 48)),
             "rfilter": {"type": "box"}}
     if rng.uniform() < 0.3:

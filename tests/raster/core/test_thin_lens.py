@@ -56,5 +56,6 @@ def test_thin_lens_aovs_are_the_lens_centre_rays():
 
 
 def test_lens_samples_must_be_square():
-    with pytest.raises(ReliefError, match="lens_samples"):
-        raster.render(_scene(res=(8, 6)), lens_samples=5)
+    for bad in (5, 0, -4, 4.0, True):      # -4 was a bare ValueError from math.isqrt
+        with pytest.raises(ReliefError, match=r"lens_samples: expected a square number >= 1"):
+            raster.render(_scene(res=(8, 6)), lens_samples=bad)
