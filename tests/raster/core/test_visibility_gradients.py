@@ -190,8 +190,10 @@ def _near_shadow_edge(frame):
 # bounds above the worst of seeds 0-79 (shadow_errors, 'map'; the volume modes
 # take the same gradient from the moment map), measured: cosine >= 0.9982,
 # error <= 5.9 %, shadow-edge pixels' cosine >= 0.52 (3x3: 0.78; the
-# prefilter spreads an edge's gradient over a few pixels)
-SHADOW = dict(cos=0.995, err=0.08, edge_cos=0.4, edge_cos3=0.7)
+# prefilter spreads an edge's gradient over a few pixels); a CI-like run drew
+# seed 2574 (point light): 3x3 cosine 0.66, the lowest of seeds 2500-2620 (the
+# next 0.73), so the 3x3 bound is 0.6
+SHADOW = dict(cos=0.995, err=0.08, edge_cos=0.4, edge_cos3=0.6)
 SHADOW_MODES = ("map", "volume-zpass", "volume-zfail")
 
 
