@@ -196,6 +196,9 @@ def _mesh_arrays(mesh):
         raise ReliefError(f"{NAME}: mesh: expected vertex texture coordinates (uv), which D is "
                           "looked up at; the mesh has none")
     params = mi.traverse(mesh)
+    if "vertex_positions" not in params:
+        raise ReliefError(f"{NAME}: mesh: expected a mesh whose vertices mi.traverse exposes (obj, ply, "
+                          f"serialized, cube or one built with mi.Mesh), got {mesh.class_name()}")
     P = dr.unravel(mi.Point3f, mi.Float(params["vertex_positions"]))
     F = dr.unravel(mi.Vector3u, mi.UInt32(params["faces"]))
     UV = dr.unravel(mi.Point2f, mi.Float(params["vertex_texcoords"]))

@@ -200,11 +200,14 @@ def test_tensor_numpy_and_bitmap_give_the_same_mesh():
     (("grid", np.ones((4, 4)), 1.0, -1), r"maps.displace: subdivisions: expected an integer from 0 to 8"),
     (("grid", np.ones((4, 4)), float("nan"), 0), r"maps.displace: scale: expected a finite number"),
     (("nouv", np.ones((4, 4)), 1.0, 0), r"maps.displace: mesh: expected vertex texture coordinates"),
+    # a Mitsuba rectangle is an mi.Mesh whose vertices traverse does not expose (was a KeyError)
+    (("rectangle", np.ones((4, 4)), 1.0, 0), r"maps.displace: mesh: expected a mesh whose vertices"),
 ])
 def test_bad_input(args, match):
     which, D, scale, s = args
     mesh = {"sphere": lambda: mi.load_dict({"type": "sphere"}),
             "grid": lambda: grid_mesh("grid", 2),
+            "rectangle": lambda: mi.load_dict({"type": "rectangle"}),
             "nouv": lambda: mi.Mesh("nouv", 3, 1)}[which]()
     with pytest.raises(ReliefError, match=match):
         maps.displace(mesh, D, scale, s)
