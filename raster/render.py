@@ -24,6 +24,7 @@ from .core import antialias as _antialias
 from .core import rasterize
 from .core import scene as _scene
 from .core import scene_cache as _scene_cache
+from .core import support as _support
 from .core import thin_lens as _thin_lens
 from .core.frame import Frame, assemble, check_variant
 from .core.passes import gbuffer_pass, geometry_pass, part_offsets
@@ -138,6 +139,7 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
     # an mi.Scene's import is kept with it and refreshed by what changed (raster.core.scene_cache)
     data = _scene_cache.scene_data(scene, sensor=sensor, sphere_segments=sphere_segments,
                                    disk_segments=disk_segments, light_samples=light_samples, strict=strict)
+    _support.check_shading(scene, data, shading, strict)
     passes = dict(spp=spp, shading=shading, cull=cull, phong=phong, xtoon=xtoon, visibility=visibility,
                   texture_filter=texture_filter, priority=priority, transparency=transparency,
                   layers=layers, shadows=shadows, shadow_map=shadow_map, reflections=reflections,

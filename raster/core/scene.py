@@ -88,6 +88,7 @@ class Material:
     reflectance_modes: tuple = None
     normal_map: object = None
     normal_map_modes: tuple = None
+    bsdf_only: str | None = None    # surface detail only mode 'bsdf' draws (Mitsuba's wrapper), named
 
     def texture(self, slot: str):
         """The :class:`raster.surface.texture.Texture` of ``slot`` ('reflectance' or
@@ -384,6 +385,10 @@ def _material(shape) -> Material:
                 and "data" in mi.traverse(kids["normalmap"]).keys():
             m.normal_map = kids["normalmap"]
             m.normal_map_modes = _texture_modes(m.normal_map)
+        elif isinstance(kids.get("normalmap"), mi.Texture) and m.normal_map is None:
+            m.bsdf_only = m.bsdf_only or f"its normal map ({kids['normalmap'].class_name()}, not a bitmap)"
+        if isinstance(kids.get("nested_texture"), mi.Texture) and isinstance(kids.get("nested_bsdf"), mi.BSDF):
+            m.bsdf_only = m.bsdf_only or "its bump map"      # bumpmap / relief_bumpmap
         nested = kids.get("nested_bsdf", kids.get("brdf_0"))
         if isinstance(nested, mi.BSDF):
             bsdf = nested

@@ -116,3 +116,23 @@ def _warn_once(scene, msg):
         seen = _WARNED[key] = (scene, set())    # the scene pinned: its id is not reused
     seen[1].add(msg)
     warnings.warn(msg, RasterWarning, stacklevel=4)
+
+
+def check_shading(scene, data, shading: str, strict: bool = False):
+    """Surface detail that only ``shading='bsdf'`` draws (Mitsuba's own wrapper):
+    bump maps, constant or procedural normal maps. The other modes shade such a
+    part without it: one warning per scene naming each, an error with ``strict``."""
+    if shading in ("bsdf", "albedo"):
+        return
+    dropped = []
+    for k, part in enumerate(data.parts):
+        m = part.material
+        if m is not None and m.bsdf_only:
+            dropped.append(f"{name(part.shape, 'shape', part.scene_index)}: {m.bsdf_only} is drawn with "
+                           f"shading='bsdf' only; shading={shading!r} shades it without")
+    if dropped:
+        msg = "raster: " + "; ".join(dict.fromkeys(dropped))
+        if strict:
+            raise ReliefError(msg + " (strict=True)")
+        _warn_once(scene, msg)
+

@@ -137,3 +137,34 @@ def test_emitters_the_shading_cannot_handle_are_refused():
     for ok in ({"type": "relief_envmap", "bitmap": ones((4, 8, 3))}, {"type": "constant"},
                {"type": "spot"}, {"type": "directional"}):
         raster.render(mi.load_dict({**base, "light": ok}))
+
+
+def test_detail_only_bsdf_shading_draws_is_named_in_the_other_modes():
+    """Bump maps and non-bitmap normal maps are drawn by Mitsuba's own wrappers
+    in shading='bsdf'; lambert, phong and xtoon shaded them flat without a word
+    (the image equalled the bare nested BSDF's). One warning per scene naming
+    each, an error with strict=True, nothing in 'bsdf'."""
+    import warnings
+    import pytest
+    import mitsuba as mi
+    from mitsuba_plugins import ReliefError
+    from raster.core.support import RasterWarning
+    from _rayref import sensor
+    h = {"type": "bitmap", "raw": True, "bitmap": mi.Bitmap(np.random.default_rng(1).random((8, 8, 1)).astype(np.float32))}
+    sc = mi.load_dict({"type": "scene", "sensor": sensor(res=(8, 8)), "l": {"type": "point", "position": [0, 1, 3]},
+                       "tile": {"type": "rectangle", "bsdf": {"type": "bumpmap", "height": h, "bsdf": {"type": "diffuse"}}},
+                       "ball": {"type": "sphere", "center": [2, 0, 0], "bsdf": {
+                           "type": "relief_normalmap", "normalmap": {"type": "rgb", "value": [0.6, 0.5, 0.9]},
+                           "bsdf": {"type": "diffuse"}}}})
+    for mode, expect in (("lambert", 1), ("phong", 1), ("bsdf", 0)):
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            raster.render(sc, shading=mode)
+            raster.render(sc, shading=mode)
+        texts = [str(x.message) for x in w if issubclass(x.category, RasterWarning)]
+        assert len(texts) == expect, (mode, texts)
+        if expect:
+            assert "'tile' (Rectangle): its bump map is drawn with shading='bsdf' only" in texts[0]
+            assert "'ball' (Sphere): its normal map (SRGBReflectanceSpectrum" in texts[0]
+    with pytest.raises(ReliefError, match=r"bump map .*\(strict=True\)"):
+        raster.render(sc, shading="lambert", strict=True)
