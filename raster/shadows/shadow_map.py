@@ -29,9 +29,12 @@ is affine in the map, so the depth stored is exactly the orthographic one.
 
 Bias (receiver side, in world units along the view's depth axis), the
 constant + slope-scaled pair of ``glPolygonOffset``:
-``bias + slope_bias * texel * tan(theta)`` with ``texel`` the world size of
-one map texel at the point's depth and ``theta`` the angle between the
-geometric normal and the light direction (tan clamped at 10).  Too little:
+``bias + slope_bias * texel * slope`` with ``texel`` the world size of
+one map texel at the point's depth and ``slope`` tan(theta), theta the angle
+between the geometric normal and the light direction, or in a perspective
+view the larger of that and the receiving plane's own change of camera z
+per texel, |n_xy| / |n . (x/z, y/z, 1)| in the view's frame (off the view's
+axis a plane facing the light still changes z across a texel); clamped at 10.  Too little:
 *shadow acne* (surfaces shadow themselves); too much: *peter-panning*
 (shadows detach from their casters).  ``back_faces``: only faces turned away
 from the light are drawn into the map (``glCullFace(GL_FRONT)``): the stored
@@ -328,7 +331,8 @@ def lookup(smap: ShadowMap, p, n=None, settings: Settings | None = None, active=
         Lp = mi.Point3f(*[dr.opaque(mi.Float, float(x)) for x in light.position])
         to_light = dr.normalize(Lp - p)
     if n is not None:
-        cosv = dr.abs(dr.dot(dr.normalize(n), to_light))
+        n = dr.normalize(n)
+        cosv = dr.abs(dr.dot(n, to_light))
         cosv = dr.maximum(cosv, 0.0995)       # tan <= 10
         tan = dr.sqrt(dr.maximum(1.0 - cosv * cosv, 0.0)) / cosv
     else:
@@ -342,19 +346,38 @@ def lookup(smap: ShadowMap, p, n=None, settings: Settings | None = None, active=
             if vi < 0:
                 continue
             here = face == k
-            lit = dr.select(here, _lookup_view(smap, smap.views[vi], p, tan, settings, r, here), lit)
+            lit = dr.select(here, _lookup_view(smap, smap.views[vi], p, tan, settings, r, here, n), lit)
     else:
-        lit = _lookup_view(smap, smap.views[0], p, tan, settings, r)
+        lit = _lookup_view(smap, smap.views[0], p, tan, settings, r, n=n)
     if active is not None:
         lit = dr.select(active, lit, 1.0)
     return lit
 
 
-def _lookup_view(smap, view, p, tan, settings, r, active=True):
+def _depth_slope(c, n, pc):
+    """Change of a perspective view's stored camera z per unit of ``texel``
+    across the plane through camera-space ``pc`` with world normal ``n``: for
+    z = d / (n_c . (x/z, y/z, 1)), |grad z| = |n_c,xy| / |n_c . (x/z, y/z, 1)|
+    (at the view's axis the tangent of the incidence angle; off the axis a
+    plane facing the light still changes z across a texel)."""
+    R = c["R"]
+    nc = [R[0][j] * n[0] + R[1][j] * n[1] + R[2][j] * n[2] for j in range(3)]
+    inv_z = dr.rcp(pc[2])
+    D = dr.abs(nc[0] * pc[0] * inv_z + nc[1] * pc[1] * inv_z + nc[2])
+    return dr.minimum(dr.sqrt(nc[0] * nc[0] + nc[1] * nc[1]) * dr.rcp(dr.maximum(D, 1e-6)), 10.0)
+
+
+def _lookup_view(smap, view, p, tan, settings, r, active=True, n=None):
     """Lookup in one view; the texels of lanes not ``active`` are not read."""
     res = smap.resolution
     c = view.camera.opaque()
     X, Y, z, texel, front = _view_coords(view, p, c)
+    if n is not None and view.ortho is None:
+        # the larger of the two: the incidence angle's tangent alone missed the
+        # slope off the view's axis (acne on a plane facing a spot: 1e-2 of its
+        # pixels); the plane's own slope alone left 13 % acne in
+        # test_bias_trades_acne_for_peter_panning's scene
+        tan = dr.maximum(tan, _depth_slope(c, n, view.camera.to_camera(p, c)))
     bias = dr.opaque(mi.Float, smap.bias) + dr.opaque(mi.Float, float(settings.slope_bias)) * texel * tan
     zr = z - bias
     ix = mi.Int32(dr.floor(X))

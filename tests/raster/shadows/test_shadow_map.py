@@ -13,7 +13,7 @@ import raster
 from mitsuba_plugins import ReliefError
 from raster import shadow_map as sm
 
-from _rayref import T, diffuse
+from _rayref import T, diffuse, scene, sensor
 from _shadowref import GROUND, boxes, comparable, occlusion, point, spot, sun, unit
 
 SUN = unit((0.4, 1.0, 0.6))
@@ -134,6 +134,25 @@ def test_bias_trades_acne_for_peter_panning():
         assert default[j][0] < 1e-3 and slope_only[j][0] < 1e-3 and back[j][0] < 1e-3
         assert large[j][1] > 2 * default[j][1]      # peter-panning: shadows leave their casters
         assert default[j][1] < 1e-3
+
+
+@pytest.mark.parametrize("light, tilt", [("spot", 0), ("point", 25), ("point", 40)])
+def test_nothing_shadows_a_lone_plane_off_the_views_axis(light, tilt):
+    """A lone plane (nothing can shadow it) lit off the light view's axis: a
+    perspective map stores camera z, which changes across a texel of a plane
+    that faces the light there; the slope bias by the incidence angle alone
+    (near 0 there) left 26 of 2304 lit pixels black."""
+    pos = [1.80185, 1.28832, 3.8973]
+    emitter = {"type": "spot", "to_world": T().look_at(origin=pos, target=[0, 0, 0], up=[0, 1, 0]),
+               "cutoff_angle": 50.0, "beam_width": 40.0, "intensity": {"type": "rgb", "value": 10.0}} \
+        if light == "spot" else point(tuple(pos))
+    sc = scene({"wall": {"type": "rectangle", "bsdf": diffuse((0.6, 0.5, 0.4)),
+                         "to_world": T().translate([0, 0, -2.5]) @ T().rotate([0, 1, 0], tilt) @ T().scale(4)},
+                "light": emitter}, sensor(origin=(0.3, 0.5, 5.0), target=(0, 0, 0), res=(48, 48)))
+    ref = occlusion(sc, [("spot", tuple(pos), (0, 0, 0), 50.0) if light == "spot" else ("point", tuple(pos))])[0]
+    assert not ref["occluded"].any() and ref["facing"].sum() > 2000
+    lit = np.asarray(raster.render(sc, shadows="map").lit)[..., 0]
+    assert (lit[ref["facing"]] == 1).all(), int((lit[ref["facing"]] < 1).sum())
 
 
 def test_pcf_is_the_mean_of_hard_lookups_over_its_texels(three_lights):
