@@ -62,14 +62,31 @@ GL_TABLE = np.array([
 CROSS_CELLS = {"px": (1, 2), "nx": (1, 0), "py": (0, 1), "ny": (2, 1), "pz": (1, 1), "nz": (1, 3)}
 
 
-def _image(img) -> np.ndarray:
-    """float32 (H, W, C) from an ndarray or an mi.Bitmap."""
+def _image(img, who: str = "envmap_convert") -> np.ndarray:
+    """float32 (H, W, C) linear radiance from an ndarray or an mi.Bitmap (an
+    8-bit one is decoded as the plugins decode it: 1/255 and the sRGB curve)."""
+    import mitsuba as mi
+    if isinstance(img, (str, bytes)):
+        raise ReliefError(f"{who}: expected an image array or an mi.Bitmap, got the string {img!r} "
+                          "(read a file with mi.Bitmap(path))")
+    if isinstance(img, mi.Bitmap):
+        img = img.convert(img.pixel_format(), mi.Struct.Type.Float32, srgb_gamma=False)
     arr = np.array(img, dtype=np.float32, copy=True)
     if arr.ndim == 2:
         arr = arr[..., None]
-    if arr.ndim != 3:
-        raise ReliefError(f"expected an (H, W) or (H, W, C) image, got shape {arr.shape}")
+    if arr.ndim != 3 or 0 in arr.shape:
+        raise ReliefError(f"{who}: expected an (H, W) or (H, W, C) image with pixels and channels, "
+                          f"got shape {arr.shape}")
     return arr
+
+
+def _size(v, name: str, who: str, default: int) -> int:
+    """An optional size: None gives ``default``; else an integer >= 1."""
+    if v is None:
+        return default
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise ReliefError(f"{who}: {name}: expected an integer >= 1 (or None for the default), got {v!r}")
+    return int(v)
 
 
 def to_bitmap(img) -> "mi.Bitmap":
@@ -223,7 +240,7 @@ def pad_faces(faces) -> np.ndarray:
 def cube_lookup(faces, d) -> np.ndarray:
     """Bilinear radiance of a cube map (6, n, n, C) along directions (..., 3),
     exactly as ``relief_cubemap`` filters it (up to float rounding)."""
-    faces = np.asarray(faces, np.float32)
+    faces = _faces(faces, "cube_lookup")
     p = pad_faces(faces)
     n = faces.shape[1]
     f, s, t = direction_to_face(d)
@@ -250,7 +267,7 @@ def latlong_directions(width: int, height: int) -> np.ndarray:
 def latlong_lookup(img, d) -> np.ndarray:
     """Bilinear radiance of a lat-long map (H, W, C) along directions
     (..., 3), with ``envmap``'s conventions (columns wrap, rows clamp)."""
-    img = _image(img)
+    img = _image(img, "latlong_lookup")
     h, w = img.shape[:2]
     d = np.asarray(d, np.float64)
     d = d / np.linalg.norm(d, axis=-1, keepdims=True)
@@ -273,11 +290,9 @@ def latlong_to_cube(img, size: int | None = None, supersample: int = 1) -> np.nd
     (default size: W / 4, the same angular resolution at the equator).
     Each texel gets the map's (bilinear) radiance at its centre, or the mean
     over ``supersample``^2 points spread over the texel."""
-    img = _image(img)
-    n = int(size or max(1, img.shape[1] // 4))
-    k = int(supersample)
-    if n < 1 or k < 1:
-        raise ReliefError(f"latlong_to_cube: size and supersample must be >= 1, got {size}, {supersample}")
+    img = _image(img, "latlong_to_cube")
+    n = _size(size, "size", "latlong_to_cube", max(1, img.shape[1] // 4))
+    k = _size(supersample, "supersample", "latlong_to_cube", 1)
     sub = (np.arange(k) + 0.5) / k
     g = (np.arange(n)[:, None] + sub[None, :]).reshape(-1) / n
     s, t = np.meshgrid(g, g, indexing="xy")
@@ -293,8 +308,8 @@ def cube_to_latlong(faces, width: int | None = None, height: int | None = None) 
     texel gets the cube map's (bilinear) radiance along the direction
     ``envmap`` gives that texel (default W = 4 n, H = W / 2 + 1)."""
     faces = _faces(faces, "cube_to_latlong")
-    w = int(width or 4 * faces.shape[1])
-    h = int(height or w // 2 + 1)
+    w = _size(width, "width", "cube_to_latlong", 4 * faces.shape[1])
+    h = _size(height, "height", "cube_to_latlong", w // 2 + 1)
     if w < 2 or h < 3:
         raise ReliefError(f"cube_to_latlong: need width >= 2 and height >= 3, got {w} x {h}")
     return cube_lookup(faces, latlong_directions(w, h))
@@ -310,7 +325,7 @@ def _faces(faces, who: str) -> np.ndarray:
     if isinstance(faces, (list, tuple)):
         if len(faces) != 6:
             raise ReliefError(f"{who}: expected six faces ({', '.join(FACES)}), got {len(faces)}")
-        imgs = [_image(f) for f in faces]
+        imgs = [_image(f, who) for f in faces]
         shapes = {im.shape for im in imgs}
         if len(shapes) != 1:
             raise ReliefError(f"{who}: faces differ in size: " +
@@ -327,7 +342,7 @@ def _faces(faces, who: str) -> np.ndarray:
 def cross_to_faces(img, who: str = "cross_to_faces") -> np.ndarray:
     """Split a horizontal-cross image (3 N, 4 N, C) into faces (6, N, N, C)
     in the order px, nx, py, ny, pz, nz."""
-    img = _image(img)
+    img = _image(img, who)
     h, w = img.shape[:2]
     if w % 4 or h % 3 or w // 4 != h // 3 or w == 0:
         raise ReliefError(f"{who}: expected a horizontal-cross image of 4N x 3N pixels "

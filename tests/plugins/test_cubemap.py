@@ -182,6 +182,36 @@ def test_latlong_cube_conversions_within_resampling_error():
     assert isinstance(ec.to_bitmap(cube[0]), mi.Bitmap)
 
 
+def test_converters_decode_8_bit_bitmaps_as_the_emitters_do(tmp_path):
+    """An 8-bit sRGB PNG as an mi.Bitmap: the converters read its raw codes
+    (0-255) before, 1111x too bright; now its linear radiance, as envmap."""
+    rng = np.random.default_rng(5)
+    path = str(tmp_path / "sky.png")
+    mi.Bitmap((rng.random((17, 32, 3)) * 255).astype(np.uint8), mi.Bitmap.PixelFormat.RGB).write(path)
+    png = mi.Bitmap(path)
+    env = mi.load_dict({"type": "envmap", "filename": path})
+    d = rng.normal(size=(500, 3))
+    si = dr.zeros(mi.SurfaceInteraction3f, len(d))
+    si.wi = mi.Vector3f(*(-d / np.linalg.norm(d, axis=1, keepdims=True)).T.astype(np.float32))
+    ref = np.array(env.eval(si)).T
+    assert np.abs(ec.latlong_lookup(png, d) - ref).max() <= 1e-5 * ref.max()
+    assert ec.latlong_to_cube(png).max() <= 1.0
+
+
+def test_converter_sizes_are_whole_numbers_or_none():
+    lat = sky(ec.latlong_directions(16, 9))
+    cube = ec.latlong_to_cube(lat, 4)
+    for call in (lambda: ec.latlong_to_cube(lat, 0), lambda: ec.latlong_to_cube(lat, 2.7),
+                 lambda: ec.latlong_to_cube(lat, 4, supersample=0), lambda: ec.cube_to_latlong(cube, 0),
+                 lambda: ec.cube_to_latlong(cube, 16, 0)):
+        with pytest.raises(ReliefError, match=r"expected an integer >= 1 \(or None for the default\)"):
+            call()
+    with pytest.raises(ReliefError, match=r"cube_lookup: expected faces of shape \(6, N, N, C\)"):
+        ec.cube_lookup(np.zeros((6, 4, 5, 3)), np.ones((1, 3)))
+    with pytest.raises(ReliefError, match="latlong_to_cube: expected an image array or an mi.Bitmap"):
+        ec.latlong_to_cube("sky.exr")
+
+
 def _resampled_pair(h=33, w=64, n=16):
     lat = sky(ec.latlong_directions(w, h))
     cube = ec.latlong_to_cube(lat, n)
