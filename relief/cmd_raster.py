@@ -6,8 +6,6 @@ beside it shows the colour.  Files are written atomically (mitsuba_plugins.image
 """
 from __future__ import annotations
 
-import os
-
 from .scene_args import add_scene_args, load_scene
 
 AOVS = {"depth": "Y", "normal": "XYZ", "uv": "UV", "shape_index": "Y", "stencil": "Y"}
