@@ -38,6 +38,7 @@ import time
 import numpy as np
 
 from mitsuba_plugins import ReliefError, attach_scene
+from mitsuba_plugins.values import is_integer
 
 from .checkpoint import adam_state, check_checkpoint_args, restore_adam_state, resume_state, save_checkpoint
 from .targets import checked_target
@@ -77,7 +78,7 @@ def _validate(scene, target, param, init, method, checkpoint_every, checkpoint, 
 
 
 def _integer(name, v, lo, hi=None):
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo or (hi is not None and v > hi):
+    if not is_integer(v) or v < lo or (hi is not None and v > hi):
         where = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
         raise ReliefError(f"fit_ior: {name}: expected an integer {where}, got {v!r}")
 

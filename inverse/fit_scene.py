@@ -36,6 +36,7 @@ import numpy as np
 
 import raster
 from mitsuba_plugins import ReliefError
+from mitsuba_plugins.values import is_integer, is_real, square_root
 
 from .checkpoint import adam_state, load_checkpoint, restore_adam_state, save_checkpoint
 from .result import FitResult
@@ -143,11 +144,11 @@ def fit_scene(scene, targets, params: dict, *, iterations: int = 100, lr: float 
         raise ReliefError("fit_scene: params: expected a dict {mi.traverse key: 'value' | 'translate' | "
                           "('rotate', axis) | ('vertex', i)}")
     for name, v, lo in (("iterations", iterations, 1), ("spp", spp, 1), ("checkpoint_every", checkpoint_every, 0)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+        if not is_integer(v) or v < lo:
             raise ReliefError(f"fit_scene: {name}: expected an integer >= {lo}, got {v!r}")
-    if math.isqrt(int(spp)) ** 2 != spp:
+    if not square_root(spp):
         raise ReliefError(f"fit_scene: spp: expected a square (1, 4, 9, ...), got {spp!r}")
-    if not (isinstance(lr, (int, float, np.number)) and not isinstance(lr, bool) and math.isfinite(lr) and lr > 0):
+    if not (is_real(lr) and math.isfinite(lr) and lr > 0):
         raise ReliefError(f"fit_scene: lr: expected a finite number > 0, got {lr!r}")
     if (checkpoint_every or resume) and not checkpoint:
         raise ReliefError("fit_scene: checkpoint: a checkpoint path is needed for checkpoint_every/resume")

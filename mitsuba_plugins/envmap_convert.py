@@ -47,6 +47,7 @@ import numpy as np
 
 from ._any_variant import mask_not
 from ._setup import ReliefError
+from .values import is_integer
 
 FACES = ("px", "nx", "py", "ny", "pz", "nz")
 # face -> (major axis, its sign, sc axis, sc sign, tc axis, tc sign)
@@ -84,7 +85,7 @@ def _size(v, name: str, who: str, default: int) -> int:
     """An optional size: None gives ``default``; else an integer >= 1."""
     if v is None:
         return default
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 1:
+    if not is_integer(v) or v < 1:
         raise ReliefError(f"{who}: {name}: expected an integer >= 1 (or None for the default), got {v!r}")
     return int(v)
 

@@ -34,14 +34,13 @@ triangle agree with it exactly.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import drjit as dr
 import mitsuba as mi
-import numpy as np
 
 from mitsuba_plugins import ReliefError
+from mitsuba_plugins.values import square_root
 
 from . import clip as _clip
 from . import hiz as _hiz
@@ -63,9 +62,8 @@ class Target:
 
     @classmethod
     def for_spp(cls, width: int, height: int, spp: int, rfilter=None) -> "Target":
-        whole = isinstance(spp, (int, np.integer)) and not isinstance(spp, (bool, np.bool_))
-        n = math.isqrt(int(spp)) if whole and spp >= 1 else 0
-        if n < 1 or n * n != spp:
+        n = square_root(spp)
+        if n < 1:
             raise ReliefError(f"raster: spp: expected a square number (1, 4, 9, 16, ...: an n x n "
                               f"stratified grid per pixel), got {spp!r}")
         t = cls(int(width), int(height), n, rfilter)

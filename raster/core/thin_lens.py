@@ -17,21 +17,20 @@ converges to Mitsuba's image as the set grows.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import mitsuba as mi
 import numpy as np
 
 from mitsuba_plugins import ReliefError
+from mitsuba_plugins.values import square_root
 
 
 def lens_points(lens_samples: int) -> np.ndarray:
     """(N, 2) points of the unit disk: an n x n grid of cell centres on the
     square mapped by Mitsuba's ``square_to_uniform_disk_concentric``."""
-    ok = isinstance(lens_samples, (int, np.integer)) and not isinstance(lens_samples, bool) and lens_samples >= 1
-    n = math.isqrt(int(lens_samples)) if ok else 0
-    if n < 1 or n * n != lens_samples:
+    n = square_root(lens_samples)
+    if n < 1:
         raise ReliefError(f"raster: lens_samples: expected a square number >= 1, got {lens_samples!r}")
     g = (np.arange(n) + 0.5) / n
     u, v = np.meshgrid(g, g, indexing="xy")

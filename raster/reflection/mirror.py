@@ -46,6 +46,7 @@ import mitsuba as mi
 import numpy as np
 
 from mitsuba_plugins import ReliefError
+from mitsuba_plugins.values import is_real
 
 from ..core import rasterize
 from ..core import scene as _scene
@@ -169,16 +170,12 @@ def _clip_behind(frags, data, target, c, p0, n):
     return frags.subset(dr.dot(p - P0, N) <= 0)
 
 
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
-
-
 def _reflectance_values(v):
     """``reflectance`` as a list of 1 or 3 non-negative floats (None: the BSDF's)."""
     if v is None:
         return None
-    vals = [v] if _is_number(v) else list(v) if isinstance(v, (list, tuple, np.ndarray)) else None
-    if vals is None or len(vals) not in (1, 3) or not all(_is_number(x) and 0 <= x < math.inf for x in vals):
+    vals = [v] if is_real(v) else list(v) if isinstance(v, (list, tuple, np.ndarray)) else None
+    if vals is None or len(vals) not in (1, 3) or not all(is_real(x) and 0 <= x < math.inf for x in vals):
         raise ReliefError(f"raster.mirror: reflectance: expected a non-negative number or three (RGB), got {v!r}")
     return [float(x) for x in vals]
 

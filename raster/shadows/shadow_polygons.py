@@ -44,6 +44,7 @@ import numpy as np
 import pyclipper
 
 from mitsuba_plugins import ReliefError
+from mitsuba_plugins.values import is_integer
 
 from ..core import scene as _scene
 from . import _polygon_clip as pc
@@ -499,10 +500,6 @@ def build_for(faces: Faces, light: LightGeometry, receivers: str = "facing") -> 
     return Model(faces, [light], _lit_of(faces, sh), [sh])
 
 
-def _is_index(k) -> bool:
-    return isinstance(k, (int, np.integer)) and not isinstance(k, (bool, np.bool_))
-
-
 def build(scene, light=0, *, receivers: str = "facing") -> Model:
     """Split every face of ``scene`` (an ``mi.Scene`` or a raster
     :class:`~raster.core.scene.SceneData`) into lit and shadowed polygons for
@@ -517,12 +514,12 @@ def build(scene, light=0, *, receivers: str = "facing") -> Model:
     where = "raster.shadows.shadow_polygons: light"
     if not emitters:
         raise ReliefError(f"{where}: the scene has no emitters")
-    ks = [light] if _is_index(light) else list(light) if isinstance(light, (list, tuple, np.ndarray)) else None
+    ks = [light] if is_integer(light) else list(light) if isinstance(light, (list, tuple, np.ndarray)) else None
     if not ks:
         raise ReliefError(f"{where}: expected an emitter index or a non-empty list of them, got {light!r}")
     per, lit, lit_side = [], None, None
     for k in ks:
-        if not _is_index(k) or not 0 <= k < len(emitters):
+        if not is_integer(k) or not 0 <= k < len(emitters):
             raise ReliefError(f"{where}: expected an index into scene.emitters() "
                               f"(0..{len(emitters) - 1}), got {k!r}")
         sh = shadows_of(faces, light_geometry(emitters[k], f"light {k}"), receivers)

@@ -50,9 +50,9 @@ from __future__ import annotations
 
 import drjit as dr
 import mitsuba as mi
-import numpy as np
 
 from mitsuba_plugins import ReliefError
+from mitsuba_plugins.values import is_integer
 
 from ..core import rasterize
 from ..core.passes import gbuffer_pass
@@ -74,7 +74,7 @@ def check(method, layers):
     if method is not None and method not in METHODS:
         raise ReliefError(f"raster: transparency: expected None or one of "
                           f"{', '.join(repr(m) for m in METHODS)}, got {method!r}")
-    if not isinstance(layers, (int, np.integer)) or isinstance(layers, bool) or layers < 1:
+    if not is_integer(layers) or layers < 1:
         raise ReliefError(f"raster: layers: expected an integer >= 1, got {layers!r}")
 
 
