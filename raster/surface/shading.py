@@ -68,7 +68,7 @@ from . import environment_mis as _env_mis
 from . import lattice as _lattice
 from . import normal_filter as _normal_filter
 from . import xtoon as X
-from .tangent_lighting import TangentSpace
+from .tangent_lighting import TangentSpace, mapped_tangent_normals
 from .tangent_lighting import check as _check_lighting
 
 MODES = ("lambert", "bsdf", "phong", "xtoon", "albedo")
@@ -330,20 +330,10 @@ def mapped_normals(gb, data, frame):
     means one surface in both renderers.  (The lecture's per-vertex frame with
     B = sign (N x T), :mod:`raster.surface.tangent`, flips t wherever uv is
     left-handed: Mitsuba's sphere, some cube faces.)"""
-    n = frame.n
-    for k, part in enumerate(data.parts):
-        m = part.material
-        if m is None or m.normal_map is None:
-            continue
-        active = _part_mask(gb, k)
-        tex = m.texture("normal_map")
-        rgb = tex.sample(gb.uv, active=active)
-        c = [2.0 * rgb[i] - 1.0 for i in range(3)]
-        pert = frame.s * c[0] + frame.t * c[1] + frame.n * c[2]
-        n2 = dr.squared_norm(pert)
-        ok = active & (n2 > 0) & dr.isfinite(n2)   # rgb = 0.5 decodes to 0: keep N
-        n = dr.select(ok, pert * dr.rsqrt(dr.select(ok, n2, 1.0)), n)
-    return n
+    if not any(p.material is not None and p.material.normal_map is not None for p in data.parts):
+        return frame.n
+    c = mapped_tangent_normals(gb, data)
+    return frame.s * c.x + frame.t * c.y + frame.n * c.z
 
 
 def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon: XToon | None = None,

@@ -35,6 +35,24 @@ def check(lighting):
         raise ReliefError(f"raster: lighting: expected one of {', '.join(SPACES)}, got {lighting!r}")
 
 
+def mapped_tangent_normals(gb, data):
+    """Unit n = normalize(2 rgb - 1) per sample in the shading frame (Mitsuba's
+    ``normalmap`` convention); (0, 0, 1) where a part has no normal map (or the
+    texel decodes to 0)."""
+    n_ts = dr.zeros(mi.Vector3f, dr.width(gb.valid)) + mi.Vector3f(0.0, 0.0, 1.0)
+    for k, part in enumerate(data.parts):
+        m = part.material
+        if m is None or m.normal_map is None:
+            continue
+        active = gb.valid & (gb.part == k)
+        rgb = m.texture("normal_map").sample(gb.uv, active=active)
+        c = mi.Vector3f(*[2.0 * rgb[i] - 1.0 for i in range(3)])
+        n2 = dr.squared_norm(c)
+        ok = active & (n2 > 0) & dr.isfinite(n2)    # rgb = 0.5 decodes to 0: keep N
+        n_ts = dr.select(ok, c * dr.rsqrt(dr.select(ok, n2, 1.0)), n_ts)
+    return n_ts
+
+
 class TangentSpace:
     """Per-sample frame (T, B, N) and the tangent-space shading normal ``n``.
 
@@ -42,24 +60,9 @@ class TangentSpace:
     frame at the samples (:func:`raster.surface.shading.surface_interaction`)."""
 
     def __init__(self, gb, data, sh_frame):
-        T, B, N = mi.Vector3f(sh_frame.s), mi.Vector3f(sh_frame.t), mi.Vector3f(sh_frame.n)
-        n_ts = dr.zeros(mi.Vector3f, dr.width(gb.valid)) + mi.Vector3f(0.0, 0.0, 1.0)
-        # the normal maps' frame is Mitsuba's shading frame (see
-        # raster.surface.shading.mapped_normals), here the tangent space itself
-        if any(p.material is not None and p.material.normal_map is not None for p in data.parts):
-            for k, part in enumerate(data.parts):
-                m = part.material
-                if m is None or m.normal_map is None:
-                    continue
-                active = gb.valid & (gb.part == k)
-                tex = m.texture("normal_map")
-                rgb = tex.sample(gb.uv, active=active)
-                c = mi.Vector3f(*[2.0 * rgb[i] - 1.0 for i in range(3)])   # n = 2 rgb - 1
-                n2 = dr.squared_norm(c)
-                ok = active & (n2 > 0) & dr.isfinite(n2)    # rgb = 0.5 decodes to 0: keep N
-                n_ts = dr.select(ok, c * dr.rsqrt(dr.select(ok, n2, 1.0)), n_ts)
-        self.T, self.B, self.N = T, B, N
-        self.n = n_ts
+        # the normal maps' frame is Mitsuba's shading frame, here the tangent space itself
+        self.T, self.B, self.N = mi.Vector3f(sh_frame.s), mi.Vector3f(sh_frame.t), mi.Vector3f(sh_frame.n)
+        self.n = mapped_tangent_normals(gb, data)
 
     def __call__(self, v):
         """A world-space direction in tangent space: M^T v."""
