@@ -90,6 +90,19 @@ def _size(v, name: str, who: str, default: int) -> int:
     return int(v)
 
 
+def _directions(d, who: str) -> np.ndarray:
+    """float64 directions (..., 3), each finite and non-zero (a lookup of a
+    zero vector has no face and no angle)."""
+    arr = np.asarray(d, dtype=np.float64)
+    if arr.ndim < 1 or arr.shape[-1] != 3:
+        raise ReliefError(f"{who}: expected directions of shape (..., 3), got shape {arr.shape}")
+    bad = ~np.isfinite(arr).all(-1) | ~(np.abs(arr) > 0).any(-1)
+    if bad.any():
+        raise ReliefError(f"{who}: expected finite, non-zero directions; {int(bad.sum())} of "
+                          f"{bad.size} are not (first {arr.reshape(-1, 3)[bad.reshape(-1)][0].tolist()})")
+    return arr
+
+
 def to_bitmap(img) -> "mi.Bitmap":
     """An mi.Bitmap (float32) of an (H, W, C) array."""
     import mitsuba as mi
@@ -242,6 +255,7 @@ def cube_lookup(faces, d) -> np.ndarray:
     """Bilinear radiance of a cube map (6, n, n, C) along directions (..., 3),
     exactly as ``relief_cubemap`` filters it (up to float rounding)."""
     faces = _faces(faces, "cube_lookup")
+    d = _directions(d, "cube_lookup")
     p = pad_faces(faces)
     n = faces.shape[1]
     f, s, t = direction_to_face(d)
@@ -270,7 +284,10 @@ def latlong_lookup(img, d) -> np.ndarray:
     (..., 3), with ``envmap``'s conventions (columns wrap, rows clamp)."""
     img = _image(img, "latlong_lookup")
     h, w = img.shape[:2]
-    d = np.asarray(d, np.float64)
+    if w < 2 or h < 3:      # as envmap: at least 2 x 3 texels, repeating the last column / row
+        img = np.pad(img, ((0, max(0, 3 - h)), (0, max(0, 2 - w)), (0, 0)), mode="edge")
+        h, w = img.shape[:2]
+    d = _directions(d, "latlong_lookup")
     d = d / np.linalg.norm(d, axis=-1, keepdims=True)
     u = np.arctan2(d[..., 0], -d[..., 2]) / (2 * np.pi)
     v = np.arccos(np.clip(d[..., 1], -1, 1)) / np.pi

@@ -212,6 +212,33 @@ def test_converter_sizes_are_whole_numbers_or_none():
         ec.latlong_to_cube("sky.exr")
 
 
+def test_latlong_lookup_matches_envmap_on_small_maps():
+    """Maps under 2 x 3 texels: envmap repeats the last column / row (a
+    2-row map's rows stay on the pole and the equator, 0.33 off before)."""
+    rng_seed = int(np.random.SeedSequence().entropy % 2 ** 31)
+    rng = np.random.default_rng(rng_seed)
+    for h, w in ((1, 1), (1, 5), (2, 1), (2, 2), (2, 7), (3, 1), (4, 6)):
+        img = rng.random((h, w, 3)).astype(np.float32)
+        env = mi.load_dict({"type": "envmap", "bitmap": mi.Bitmap(img)})
+        d = random_dirs(400, rng_seed)
+        ref = eval_dirs(env, d)
+        assert np.abs(ec.latlong_lookup(img, d) - ref).max() <= 1e-5, (h, w, rng_seed)
+
+
+def test_lookup_directions_are_checked():
+    lat = sky(ec.latlong_directions(16, 9))
+    cube = ec.latlong_to_cube(lat, 4)
+    for name, call in (("cube_lookup", lambda d: ec.cube_lookup(cube, d)),
+                       ("latlong_lookup", lambda d: ec.latlong_lookup(lat, d))):
+        for d in (np.ones(2), np.ones((4, 2)), np.float64(1.0)):
+            with pytest.raises(ReliefError, match=name + r": expected directions of shape \(\.\.\., 3\)"):
+                call(d)
+        for d in (np.zeros((2, 3)), [[1.0, np.nan, 0.0]], [[np.inf, 0.0, 0.0]]):
+            with pytest.raises(ReliefError, match=name + ": expected finite, non-zero directions"):
+                call(d)
+        assert call(np.array([0.0, 0.0, 2.0])).shape == (3,)     # one direction, any length
+
+
 def _resampled_pair(h=33, w=64, n=16):
     lat = sky(ec.latlong_directions(w, h))
     cube = ec.latlong_to_cube(lat, n)
