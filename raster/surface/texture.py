@@ -53,6 +53,11 @@ def wrap(pos, res, wrap_mode: str):
     Int32 = mi.Int32
     if wrap_mode == "clamp":
         return dr.clip(pos, 0, res - 1)
+    if not isinstance(res, int):
+        # A per-lane size gathered under a mask (or in a packet's unused tail
+        # lanes) is 0 there, and an integer division by 0 kills the process
+        # on the LLVM backend (SIGFPE), whatever the lane's mask says.
+        res = dr.maximum(res, 1)
     neg = pos < 0
     div = dr.select(neg, pos + 1, pos) // res
     mod = pos - div * res

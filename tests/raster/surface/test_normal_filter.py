@@ -139,7 +139,9 @@ def _filtered_and_plain_on_a_tile(bsdf, shape="rectangle", texels=6):
         "type": "scene",
         "sensor": {"type": "perspective", "fov": 30,
                    "to_world": T().look_at(origin=[0.3, 0.2, 3], target=[0, 0, 0], up=[0, 1, 0]),
-                   "film": {"type": "hdrfilm", "width": 40, "height": 32, "rfilter": {"type": "box"}}},
+                   # 41 x 31 samples: not a whole number of SIMD packets (a texture
+                   # size gathered as 0 in the last packet's unused lanes was divided by)
+                   "film": {"type": "hdrfilm", "width": 41, "height": 31, "rfilter": {"type": "box"}}},
         "tile": {"type": shape, "to_world": T().rotate([0.5 ** 0.5, 0.5 ** 0.5, 0], 25), "bsdf": bsdf},
         "light": {"type": "point", "position": [0.5, 1, 2.0], "intensity": {"type": "rgb", "value": 10.0}},
     }, optimize=False)
