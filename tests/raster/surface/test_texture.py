@@ -194,7 +194,8 @@ def test_trilinear_leaves_a_magnified_texture_as_mitsubas_lookup(shape):
     sc = mi.load_dict({"type": "scene",
                        "sensor": {"type": "perspective", "fov": 45,
                                   "to_world": mi.ScalarTransform4f().look_at([0.2, 0.3, 3.5], [0, 0, 0], [0, 1, 0]),
-                                  "film": {"type": "hdrfilm", "width": 48, "height": 40, "rfilter": {"type": "box"}}},
+                                  # 47 x 39: not a whole number of SIMD packets (SIGFPE before)
+                                  "film": {"type": "hdrfilm", "width": 47, "height": 39, "rfilter": {"type": "box"}}},
                        "obj": {"type": shape, "bsdf": {"type": "diffuse", "reflectance": tex},
                                "to_world": mi.ScalarTransform4f().rotate([0.6, 0.8, 0], 30)},
                        "light": {"type": "point", "position": [0.5, 0.5, 3.0], "intensity": 8.0}}, optimize=False)
@@ -204,6 +205,36 @@ def test_trilinear_leaves_a_magnified_texture_as_mitsubas_lookup(shape):
     b = np.array(raster.render(sc, shading="lambert", texture_filter="trilinear").color)[m]
     assert a.max() > 0.05
     assert np.abs(a - b).max() <= 1e-5 * a.max()
+
+
+@pytest.mark.parametrize("method", ["exact", "peel", "sorted", "multipass"])
+def test_trilinear_under_transparent_layers_reads_level_0_where_magnified(method):
+    """A half-transparent veil over a textured floor: where the floor's 4^2
+    texture is magnified (Mitsuba ray casts of the scene without the veil,
+    which passes rays straight through), the trilinear frame is the default
+    one.  The layer passes' lookups killed the process before (SIGFPE: a mip
+    size gathered as 0 in unused SIMD lanes was divided by)."""
+    rng = np.random.default_rng(4)
+    floor = {"type": "rectangle", "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], -70),
+             "bsdf": {"type": "diffuse", "reflectance": {
+                 "type": "bitmap", "raw": True, "bitmap": mi.Bitmap(rng.random((4, 4, 3)).astype(np.float32))}}}
+    veil = {"type": "rectangle", "to_world": mi.ScalarTransform4f().translate([0.2, 0.1, 1.0]).scale(0.4),
+            "bsdf": {"type": "mask", "opacity": 0.5, "bsdf": {"type": "diffuse"}}}
+
+    def scene(**extra):
+        return mi.load_dict({"type": "scene",
+                             "sensor": {"type": "perspective", "fov": 45, "to_world": mi.ScalarTransform4f().look_at(
+                                 [0.1, 0.2, 3.2], [0, 0, 0], [0, 1, 0]),
+                                 "film": {"type": "hdrfilm", "width": 45, "height": 37, "rfilter": {"type": "box"}}},
+                             "floor": floor, "light": {"type": "point", "position": [0.5, 1.5, 3.0], "intensity": 8.0},
+                             **extra}, optimize=False)
+    m = magnified(scene(), 4)
+    sc = scene(veil=veil)
+    assert m.sum() > 300
+    a = np.array(raster.render(sc, transparency=method).color)
+    b = np.array(raster.render(sc, transparency=method, texture_filter="trilinear").color)
+    assert a.max() > 0.05
+    assert np.abs(a - b)[m].max() <= 1e-5 * a.max()
 
 
 # ---- gradients --------------------------------------------------------------

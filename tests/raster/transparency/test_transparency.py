@@ -280,8 +280,13 @@ def _random_stack(rng):
             return {"type": "mask", "opacity": float(rng.uniform(0, 1)), "inner": inner()}
         return {"type": "null"}
 
-    d = {"wall": {"type": "rectangle", "to_world": T().translate([0, 0, -2.5]).scale(4),
-                  "bsdf": diffuse((0.6, 0.5, 0.4))},
+    # a textured wall: layers over a bitmap killed the process before (SIGFPE: a mip
+    # size gathered as 0 in unused SIMD lanes was divided by)
+    wall = {"type": "diffuse", "reflectance": {
+        "type": "bitmap", "raw": True, "filter_type": str(rng.choice(["bilinear", "nearest"])),
+        "wrap_mode": str(rng.choice(["repeat", "mirror", "clamp"])), "to_uv": T().scale([3, 3, 1]),
+        "bitmap": mi.Bitmap(rng.uniform(0.1, 0.9, (5, 7, 3)).astype(np.float32))}}
+    d = {"wall": {"type": "rectangle", "to_world": T().translate([0, 0, -2.5]).scale(4), "bsdf": wall},
          "light": {"type": "point", "position": rng.uniform([-2, 1, 2], [2, 3, 4]).tolist(),
                    "intensity": {"type": "rgb", "value": 10.0}}}
     for k in range(int(rng.integers(2, 7))):
