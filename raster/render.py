@@ -53,11 +53,11 @@ def _traced_whole(render_fn):
 
 
 @_traced_whole
-def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None,
+def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=None, cull=None,
            phong: "_shading.Phong | None" = None, xtoon: "_shading.XToon | None" = None,
            visibility=None, texture_filter: str = "mitsuba", priority: dict | None = None,
-           sphere_segments: int = _scene.DEFAULT_SPHERE_SEGMENTS,
-           disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS, light_samples: int = _scene.DEFAULT_LIGHT_SAMPLES,
+           sphere_segments: int | None = None, disk_segments: int | None = None,
+           light_samples: int | None = None,
            transparency: str | None = "exact", layers: int = 8,
            shadows: str = "none", shadow_map=None, reflections: str | None = "env",
            cubemap_size: int = 64, cubemaps: dict | None = None,
@@ -75,7 +75,10 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=0, cull=None
                         (Mitsuba's BSDF per light), 'phong' (the lecture's model),
                         'xtoon' (X-Toon), 'albedo' (unlit diffuse reflectance); see
                         :mod:`raster.surface.shading`
-    ``sensor``          index into ``scene.sensors()`` (or an ``mi.Sensor``)
+    ``sensor``          index into ``scene.sensors()`` (or an ``mi.Sensor``); default 0.
+                        This and the next three are import options: for a
+                        :class:`raster.SceneData` they must be what :func:`raster.load`
+                        was given (an error otherwise)
     ``cull``            None, 'back' or 'front' face culling
     ``phong``           :class:`raster.surface.shading.Phong` constants (mode 'phong')
     ``xtoon``           :class:`raster.surface.shading.XToon` constants (mode 'xtoon')

@@ -187,6 +187,9 @@ class SceneData:
     # what raster.core.topology derives from the geometry, keyed on it; shared by
     # the copies dataclasses.replace makes (other cameras, mirrored geometry)
     geometry_cache: dict = field(default_factory=dict, repr=False, compare=False)
+    # the options raster.load was given (sensor, tessellation, light samples):
+    # raster.render of a SceneData refuses others instead of ignoring them
+    import_options: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def triangle_count(self) -> int:
@@ -479,7 +482,9 @@ def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
         part_to_world=mats(b.to_world), part_to_object=mats(b.to_object),
         part_two_sided=mi.Bool([_two_sided(p.shape) for p in b.parts]), part_has_uv=mi.Bool(b.has_uv),
         lights=lights, environment=scene.environment(), parts=b.parts,
-        has_surface_emitters=any(p.shape.emitter() is not None for p in b.parts))
+        has_surface_emitters=any(p.shape.emitter() is not None for p in b.parts),
+        import_options={"sensor": sensor, "sphere_segments": int(sphere_segments),
+                        "disk_segments": int(disk_segments), "light_samples": int(light_samples)})
     for k, At in b.attached.items():    # the analytic refinement follows the attached transform
         dr.scatter(data.part_to_world, mi.Matrix4f(At.matrix), mi.UInt32(k))
         dr.scatter(data.part_to_object, dr.rcp(mi.Matrix4f(At.matrix)), mi.UInt32(k))

@@ -36,6 +36,8 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from mitsuba_plugins import ReliefError
+
 from . import scene as _scene
 from .camera import Camera
 
@@ -54,14 +56,23 @@ class _Entry:
 _entries: dict = {}               # (id(scene), options) -> _Entry, least recently used first
 
 
-def scene_data(scene, *, sensor=0, sphere_segments: int = _scene.DEFAULT_SPHERE_SEGMENTS,
-               disk_segments: int = _scene.DEFAULT_DISK_SEGMENTS,
-               light_samples: int = _scene.DEFAULT_LIGHT_SAMPLES, strict: bool = False) -> _scene.SceneData:
-    """:func:`raster.load` of ``scene`` with these options, kept and
-    refreshed as the module docstring says; a :class:`SceneData` passes
-    through unchanged."""
+_IMPORT_DEFAULTS = {"sensor": 0, "sphere_segments": _scene.DEFAULT_SPHERE_SEGMENTS,
+                    "disk_segments": _scene.DEFAULT_DISK_SEGMENTS, "light_samples": _scene.DEFAULT_LIGHT_SAMPLES}
+
+
+def scene_data(scene, *, sensor=None, sphere_segments: int | None = None, disk_segments: int | None = None,
+               light_samples: int | None = None, strict: bool = False) -> _scene.SceneData:
+    """:func:`raster.load` of ``scene`` with these options (None: load's
+    default), kept and refreshed as the module docstring says; a
+    :class:`SceneData` passes through unchanged, and an option given for it
+    must be the one it was imported with (it was ignored before)."""
+    given = {"sensor": sensor, "sphere_segments": sphere_segments, "disk_segments": disk_segments,
+             "light_samples": light_samples}
     if isinstance(scene, _scene.SceneData):
+        _check_import_options(scene, given)
         return scene
+    sensor, sphere_segments, disk_segments, light_samples = (
+        _IMPORT_DEFAULTS[k] if v is None else v for k, v in given.items())
     opts = dict(sensor=sensor, sphere_segments=sphere_segments, disk_segments=disk_segments,
                 light_samples=light_samples, strict=strict)
     if not isinstance(scene, mi.Scene) or not _hashable(sensor):
@@ -177,6 +188,24 @@ def _ids(value):
     has none (a scalar variant's float or transform)."""
     ids = dr.detail.collect_indices(value)
     return tuple(ids) if ids else repr(value)
+
+
+def _check_import_options(data, given):
+    """A SceneData keeps what raster.load derived (its camera, tessellation,
+    light samples): an option given again must be what it was loaded with."""
+    loaded = data.import_options
+    for name, value in given.items():
+        if value is None or name not in loaded or _same_option(value, loaded[name]):
+            continue
+        raise ReliefError(f"raster: {name}={value!r}: this SceneData was imported with {name}="
+                          f"{loaded[name]!r}; pass import options to raster.load(scene, {name}=...) "
+                          "or render the mi.Scene itself")
+
+
+def _same_option(a, b) -> bool:
+    if isinstance(a, mi.Sensor) or isinstance(b, mi.Sensor):
+        return a is b
+    return not isinstance(a, bool) and not isinstance(b, bool) and a == b
 
 
 def _hashable(sensor) -> bool:

@@ -156,7 +156,7 @@ def _parts_of(data, shape) -> list:
     return parts
 
 
-def dynamic_cubemap(scene, shape, size: int = DEFAULT_SIZE, *, sensor=0, **options) -> _rm.CubeMap:
+def dynamic_cubemap(scene, shape, size: int = DEFAULT_SIZE, *, sensor=None, **options) -> _rm.CubeMap:
     """Cube map of ``scene`` (mi.Scene or :class:`raster.core.scene.SceneData`) seen
     from the centre of ``shape`` (id, index into ``scene.shapes()`` or the
     mi.Shape), without it; ``options`` as :func:`render_cubemap`."""

@@ -196,8 +196,8 @@ def _reflectance(gb, data, mask, reflectance):
 
 
 def render(scene, mirror, *, method: str = "stencil", spp: int = 1, shading: str = "lambert",
-           shadows: str = "none", shadow_map=None, reflectance=None, phong=None, sensor=0,
-           light_samples: int = _scene.DEFAULT_LIGHT_SAMPLES):
+           shadows: str = "none", shadow_map=None, reflectance=None, phong=None, sensor=None,
+           light_samples: int | None = None):
     """Render ``scene`` with the planar ``mirror`` (shape index or id) by the
     lecture's ``method`` ('stencil' or 'naive'); returns a raster.core.frame.Frame
     (AOVs of the actual scene; ``stencil``: the mirror mask of step 1).

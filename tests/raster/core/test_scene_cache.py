@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import raster
+from mitsuba_plugins import ReliefError
 from raster import mirror as mr
 from raster.core import scene_cache
 
@@ -206,3 +207,34 @@ def test_repeated_gradients_of_vertex_positions():
     assert np.abs(grads[0]).max() > 0
     for g in grads[1:]:
         assert np.allclose(g, grads[0], rtol=1e-4, atol=1e-6 * np.abs(grads[0]).max())
+
+
+def test_import_options_given_for_a_scene_data_are_its_own_or_refused():
+    """raster.render(raster.load(sc), light_samples=4) rendered with the
+    import's 64 samples without a word (0.034 off the import with 4); the
+    other import options (sensor, sphere and disk tessellation) alike."""
+    rng = np.random.default_rng(11)
+    d = {"floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(2),
+                   "bsdf": diffuse((0.6, 0.6, 0.6))},
+         "ball": {"type": "sphere", "center": [0, 0.4, 0], "radius": 0.4, "bsdf": diffuse((0.5, 0.6, 0.7))},
+         "plate": {"type": "disk", "to_world": T().translate([0.7, 0.01, 0.4]).rotate([1, 0, 0], -90).scale(0.3),
+                   "bsdf": diffuse((0.8, 0.3, 0.2))},
+         "lamp": {"type": "rectangle", "to_world": T().translate([0, 2, 0]).rotate([1, 0, 0], 90).scale(0.5),
+                  "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 5.0}}}}
+    sc = scene(dict(d, second=sensor(origin=(1.5, 2.0, 3.0), target=(0, 0.3, 0), res=(24, 18))),
+               sensor(origin=(0.0, 2.0, 3.0), target=(0, 0.3, 0), res=(24, 18)))
+    options = {"light_samples": 4, "sensor": 1, "sphere_segments": 6, "disk_segments": 5}
+    for name, value in rng.permutation(list(options.items())).tolist():
+        value = int(value)
+        own = raster.load(sc, **{name: value})
+        # the import's own value is accepted and is what it renders with
+        assert _equal(_frame(lambda s: raster.render(s, shadows="map", **{name: value}), own),
+                      _frame(lambda s: raster.render(s, shadows="map"), own))
+        with pytest.raises(ReliefError, match=rf"raster: {name}=\d+: this SceneData was imported with {name}=\d+; "
+                                 r"pass import options to raster.load"):
+            raster.render(raster.load(sc), **{name: value})
+        # the mi.Scene with the option renders as its own import does
+        assert _equal(_frame(lambda s: raster.render(s, shadows="map", **{name: value}), sc),
+                      _frame(lambda s: raster.render(s, shadows="map"), own))
+    with pytest.raises(ReliefError, match=r"raster: light_samples=4: this SceneData"):
+        mr.render(raster.load(sc), "floor", light_samples=4)
