@@ -43,6 +43,7 @@ def run(args):
     check_image_path(args.output)
     scene = load_scene(args.scene, args.variant)
     from mitsuba_plugins import ReliefError
+    _check_integrator(scene, args.scene)
     try:
         img = render_with_progress(scene, args.spp, args.seed)
     except ReliefError:
@@ -51,3 +52,22 @@ def run(args):
         raise ReliefError(one_line(e, args.scene)) from None
     for path in write_image(args.output, img):
         print(path)
+
+
+def _check_integrator(scene, spec):
+    """Mitsuba's Python AD integrators (``relief_specular``, which the ``glass``
+    builder names) render in JIT variants only; in a scalar variant Mitsuba
+    stops inside its sampler ("set_samples_per_wavefront should not be used
+    in scalar variants"), which does not say why: say so, naming both."""
+    import drjit as dr
+    import mitsuba as mi
+    from mitsuba_plugins import ReliefError
+    integrator = scene.integrator()
+    if dr.is_jit_v(mi.Float) or not isinstance(integrator, mi.CppADIntegrator):
+        return
+    from inverse import specular
+    name = specular.NAME if type(integrator).__module__ == specular.__name__ \
+        else str(integrator).split("[")[0].strip()
+    raise ReliefError(f"{spec}: integrator '{name}' renders in JIT variants only (llvm_ad_rgb, "
+                      f"cuda_ad_rgb, ...), not in {mi.variant()}; choose one with --variant or "
+                      "RELIEF_VARIANT")

@@ -54,6 +54,7 @@ from mitsuba_plugins import ReliefError, attach_scene
 from ..surface.texture import Texture
 from . import support as _support
 from .camera import Camera
+from .frame import check_variant
 from .tessellation import cylinder_arrays, disk_arrays, opaque_transform, sphere_arrays
 
 # Part kinds: how the shading pass refines the interpolated attributes.
@@ -99,7 +100,12 @@ class Material:
         src = getattr(self, slot)
         params = mi.traverse(src)
         values = [params[k] for k in params.keys()]
-        build = lambda: Texture.from_mitsuba(src, *getattr(self, slot + "_modes"))
+        def build():
+            tex = Texture.from_mitsuba(src, *getattr(self, slot + "_modes"))
+            # mono variants: a diffuse reflectance is the luminance of its RGB
+            # texels (what Mitsuba's bitmap.eval returns there); a normal map
+            # keeps its three channels (Mitsuba's normalmap reads eval_3)
+            return tex.luminance() if slot == "reflectance" and not mi.is_rgb else tex
         if any(dr.grad_enabled(v) for v in values if dr.is_array_v(v)):
             return build()
         key = tuple(_value_key(v) for v in values)
@@ -434,6 +440,7 @@ def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
                          not a warning (:mod:`raster.core.support`); default False
     ==================== ===============================================================
     """
+    check_variant()     # scalar, spectral, polarized: one ReliefError naming the variant
     if not isinstance(scene, mi.Scene):
         raise ReliefError(f"raster: expected an mi.Scene, got {type(scene).__name__}")
     attach_scene(scene)   # relief_envmap / relief_cubemap: this scene's bounding sphere

@@ -313,6 +313,24 @@ class Texture:
         return cls.from_bitmap(mi.Bitmap(a), raw=raw, filter_type=filter_type,
                                wrap_mode=wrap_mode, to_uv=to_uv)
 
+    def luminance(self) -> "Texture":
+        """This texture with its RGB texels replaced by their luminance
+        (``mi.luminance``, one channel; differentiable w.r.t. :attr:`data`),
+        same modes and ``to_uv``: what a mono variant's ``bitmap.eval``
+        returns for an RGB bitmap, the luminance of its RGB lookup (lookups
+        are linear in the texels, so only the rounding differs).  A texture
+        of one channel is returned as it is."""
+        if self.channels == 1:
+            return self
+        if self.channels != 3:
+            raise ReliefError(f"raster.surface.texture: luminance(): expected 1 or 3 channels, "
+                              f"got {self.channels}")
+        h, w, _ = self.data.shape
+        rgb = dr.unravel(mi.Color3f, self.data.array)
+        out = Texture(mi.TensorXf(mi.Float(mi.luminance(rgb)), (h, w, 1)), self.filter_type, self.wrap_mode)
+        out.to_uv = self.to_uv
+        return out
+
     # ---- properties ------------------------------------------------------
 
     @property
@@ -460,11 +478,18 @@ def _closest(candidates, texture) -> int:
     uv = _probe_uvs()
     si = dr.zeros(mi.SurfaceInteraction3f, dr.width(uv))
     si.uv = uv
-    ref = mi.Color3f(texture.eval(si))
+    # The texel channels themselves, as Mitsuba reads them: ``eval`` returns
+    # the variant's spectrum (the luminance of an RGB bitmap in mono
+    # variants), ``eval_3`` the RGB lookup in every RGB and mono variant.
+    three = candidates[0].channels >= 3
+    ref = mi.Color3f(texture.eval_3(si)) if three else mi.Float(texture.eval_1(si))
     diffs = []
     for cand in candidates:
         val = cand.sample(uv)
-        val = mi.Color3f(val) if not isinstance(val, list) else mi.Color3f(*val[:3])
+        if three:
+            val = mi.Color3f(val) if not isinstance(val, list) else mi.Color3f(*val[:3])
+        else:
+            val = val[0] if isinstance(val, list) else mi.Float(val)
         diffs.append(dr.abs(val - ref))
     dr.eval(diffs)  # one kernel for all candidates
     errors = [float(np.max(np.array(d))) for d in diffs]

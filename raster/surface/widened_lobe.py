@@ -78,7 +78,9 @@ class ConductorLobe:
     alpha_v, eta, k, specular_reflectance (``ok`` False if it is not one)."""
 
     def __init__(self, bsdf):
-        self.ok = bsdf is not None and bsdf.class_name() == "RoughConductor"
+        # RGB only (its Fresnel term is a Color3f): in a mono variant Mitsuba's
+        # wrapper shades it unfiltered, as it does plastics there
+        self.ok = bsdf is not None and bsdf.class_name() == "RoughConductor" and mi.is_rgb
         if not self.ok:
             return
         p = mi.traverse(bsdf)
