@@ -90,6 +90,9 @@ class Material:
     normal_map: object = None
     normal_map_modes: tuple = None
     bsdf_only: str | None = None    # surface detail only mode 'bsdf' draws (Mitsuba's wrapper), named
+    # a twosided wraps the normal map (twosided(normalmap(...))): its back side
+    # mirrors wi and wo about the tangent plane, not the perturbed normal
+    two_sided_outer: bool = False
 
     def texture(self, slot: str):
         """The :class:`raster.surface.texture.Texture` of ``slot`` ('reflectance' or
@@ -390,6 +393,8 @@ def _material(shape) -> Material:
         if bsdf is None:
             break
         kids = _children(bsdf)
+        if m.normal_map is None and isinstance(kids.get("brdf_0"), mi.BSDF):
+            m.two_sided_outer = True
         if m.normal_map is None and isinstance(kids.get("normalmap"), mi.Texture) \
                 and "data" in mi.traverse(kids["normalmap"]).keys():
             m.normal_map = kids["normalmap"]

@@ -336,6 +336,23 @@ def mapped_normals(gb, data, frame):
     return frame.s * c.x + frame.t * c.y + frame.n * c.z
 
 
+def mapped_lambert_frame(n_map, n_geo, v, L, front, two_sided, outer):
+    """(normal, lit) of a diffuse BSDF under Mitsuba's normal-map wrapper at
+    directions v (to the eye) and L (to the light), all in one space: the
+    wrapper shades in the perturbed frame n_map and lights only where L lies
+    on the same side of it and of the shading frame n_geo (Mitsuba's
+    normalmap: cos θo · cos θo' > 0); the diffuse BSDF needs v and L above
+    its frame.  Two-sided: ``outer`` (twosided(normalmap(...))) mirrors v and
+    L about the tangent plane on the back (``~front``), which mirrors n_map
+    (n − 2 (n·n_geo) n_geo); a twosided inside the wrapper flips by the
+    perturbed frame's own side (−n_map)."""
+    mirrored = n_map - 2.0 * dr.dot(n_map, n_geo) * n_geo
+    inner_flip = two_sided & ~outer & (dr.dot(n_map, v) < 0)
+    n = dr.select(outer & ~front, mirrored, dr.select(inner_flip, -n_map, n_map))
+    side = dr.select(outer & ~front, -1.0, 1.0) * dr.dot(n_geo, L) * dr.dot(dr.select(outer, n, n_map), L)
+    return n, (side > 0) & (dr.dot(n, v) > 0) & (dr.dot(n, L) > 0)
+
+
 def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon: XToon | None = None,
           visibility=None, sample_index=None, texture_filter: str = "mitsuba",
           lighting: str = "world", normal_filter: str | None = "toksvig") -> mi.Spectrum:
@@ -377,6 +394,13 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon:
         n_sh = mapped_normals(gb, data, si.sh_frame)
     n_view = dr.select(toward_viewer, n_sh, -n_sh)
     lit_side = valid & (toward_viewer | two_sided)
+    mapped = mode == "lambert" and any(p.material is not None and p.material.normal_map is not None
+                                       for p in data.parts)
+    if mapped:
+        v_eye = -gb.d if space is None else space(-gb.d)
+        n_geo = si.sh_frame.n if space is None else mi.Vector3f(0.0, 0.0, 1.0)
+        outer = two_sided & dr.gather(mi.Bool, mi.Bool([p.material is not None and p.material.two_sided_outer
+                                                         for p in data.parts]), gb.part, valid)
     op = lambda x: dr.opaque(mi.Float, float(x))    # constants as opaque: no recompiles
     if mode == "phong":
         phong = phong or Phong()
@@ -411,7 +435,13 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon:
         if mode == "lambert":
             n_eff = dr.select(two_sided, n_view, n_sh)
             cos_o = dr.maximum(dr.dot(n_eff, L), 0.0)
-            c = dr.select(active & lit_side, odiff * (cos_o * (1.0 / math.pi)) * w, 0.0)
+            lit = active & lit_side
+            if mapped:
+                n_eff, same_side = mapped_lambert_frame(n_sh, n_geo, v_eye, L, toward_viewer, two_sided,
+                                                        outer)
+                cos_o = dr.maximum(dr.dot(n_eff, L), 0.0)
+                lit = active & valid & same_side
+            c = dr.select(lit, odiff * (cos_o * (1.0 / math.pi)) * w, 0.0)
         elif mode == "bsdf":
             wo = si.to_local(L)
             f = flt.eval(si, wo, lambda rest: bsdf.eval(ctx, si, wo, active & rest)) if flt \

@@ -13,7 +13,7 @@ from raster.core import scene as rs
 from raster.surface import xtoon as X
 from raster.core.passes import gbuffer_pass, geometry_pass
 from _mirrorref import one_bounce
-from _rayref import T, diffuse, interior, ray_cast, scene, sensor
+from _rayref import T, diffuse, interior, magnified, ray_cast, scene, sensor
 
 
 def _checker(res=64):
@@ -159,3 +159,59 @@ def test_xtoon_matches_formula_on_ray_casts(detail):
                        z_min=2.8, z_max=4.2, r=2.0, s=6.0)
     np.testing.assert_allclose(f["color"][hit][:, 0], np.array(expected), atol=2e-3)
     assert np.all(f["color"][~hit] == 0)
+
+
+def _random_normal_map(rng, res=6):
+    """Normals tilted up to about 60 degrees, some of them more than a grazing view."""
+    n = rng.normal(size=(res, res, 3)) * [0.9, 0.9, 0] + [0, 0, 1]
+    n /= np.linalg.norm(n, axis=2, keepdims=True)
+    return ((n + 1) / 2).astype(np.float32)
+
+
+@pytest.mark.parametrize("lighting", ["world", "tangent"])
+def test_normal_maps_lit_from_either_side_as_mitsubas_wrapper(lighting):
+    """Random strong normal maps, lights near and below the surface's horizon,
+    seen from both sides: one-sided, twosided(normalmap(diffuse)) and
+    normalmap(twosided(diffuse)).  Mitsuba's normalmap lights only where the
+    light lies on the same side of the shading and the perturbed frame, and
+    its diffuse BSDF needs the viewer above the perturbed frame; 'lambert'
+    skipped both tests (0.39 off at a peak of 0.53), and shaded the back of
+    twosided(normalmap(...)) with -n instead of the mirrored n."""
+    seed = int.from_bytes(__import__("os").urandom(4), "little")
+    rng = np.random.default_rng(seed)
+    shapes = [("rectangle", T()), ("disk", T()), ("sphere", T().scale(0.8)), ("cube", T().scale(0.6)),
+              ("cylinder", T().translate([0, 0, -0.5]))]
+    checked = 0
+    for k in range(6):
+        name, base = shapes[k % len(shapes)]
+        inner = {"type": "diffuse", "reflectance": {"type": "rgb", "value": rng.uniform(0.3, 0.9, 3).tolist()}}
+        nesting = ["one-sided", "outer", "inner"][int(rng.integers(3))]
+        mapped = lambda b: {"type": "normalmap", "normalmap": _bitmap(_random_normal_map(rng)), "bsdf": b,  # noqa
+                            "flip_invalid_normals": False, "use_shadowing_function": False}
+        bsdf = {"one-sided": lambda: mapped(inner), "outer": lambda: {"type": "twosided", "bsdf": mapped(inner)},
+                "inner": lambda: mapped({"type": "twosided", "bsdf": inner})}[nesting]()
+        axis = rng.normal(size=3)
+        to_world = T().rotate((axis / np.linalg.norm(axis)).tolist(), float(rng.uniform(0, 360))) @ base
+        # a sun grazing the surface's plane (both sides of it) and a bulb anywhere around
+        el = np.radians(rng.uniform(-25, 25))
+        az = rng.uniform(0, 2 * np.pi)
+        d_local = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        d_world = np.asarray(to_world.matrix, np.float64)[:3, :3] @ d_local
+        lights = {"sun": {"type": "directional", "direction": (-d_world / np.linalg.norm(d_world)).tolist(),
+                          "irradiance": {"type": "rgb", "value": 1.5}},
+                  "bulb": {"type": "point", "position": (rng.normal(size=3) * 2.5).tolist(),
+                           "intensity": {"type": "rgb", "value": 4.0}}}
+        eye = rng.normal(size=3)
+        cam = sensor(origin=tuple(2.8 * eye / np.linalg.norm(eye)), target=(0, 0, 0), res=(37, 29), fov=45)
+        sc = scene({"obj": {"type": name, "to_world": to_world, "bsdf": bsdf}} | lights, cam)
+        ref = one_bounce(sc)
+        # away from uv singularities (the disk's centre, a sphere's poles: the map's
+        # texel there is not determined) and from the shadows the raster does not draw
+        m = magnified(sc, 3) & (ref["occluded"] == 0)   # neighbours within one texel of the 6^2 map
+        checked += int(m.sum())
+        if not m.any():
+            continue
+        ours = raster.render(sc, lighting=lighting).numpy()["color"]
+        peak = max(float(ref["color"][m].max()), 0.1)     # float rounding: up to 6e-7 absolute
+        assert np.abs(ours - ref["color"])[m].max() <= 1e-5 * peak, (seed, k, name, nesting)
+    assert checked > 150, (seed, checked)
