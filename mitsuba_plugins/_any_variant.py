@@ -69,7 +69,11 @@ def float_param(value: float, opaque: bool = True):
 
 
 def float_value(param):
-    """The value kernels compute with: the parameter itself in JIT variants
-    (its AD graph included), a Python float in scalar ones. Read at each
-    call, so a value written by ``SceneParameters`` takes effect at once."""
-    return param if dr.is_jit_v(mi.Float) else float(param[0])
+    """The value kernels compute with: a copy of the parameter in JIT
+    variants (the same variable, its AD graph included), a Python float in
+    scalar ones. Read at each call, so a value written by ``SceneParameters``
+    takes effect at once.  A copy, because Dr.Jit 1.5 widens a literal 0 of
+    width 1 in place when it multiplies a wider array (``a * b`` left ``a``
+    with ``b``'s width): ``scale=0`` then became a per-lane array of the
+    first render's size and the next call failed."""
+    return type(param)(param) if dr.is_jit_v(mi.Float) else float(param[0])

@@ -127,7 +127,10 @@ class BumpSlopes:
         """Moments in the mesh's uv (chain rule through ``to_uv``: g = J^T g_tex),
         times ``scale``."""
         gu, gv, guu, gvv, guv = m
-        s = self.scale
+        # a copy: Dr.Jit 1.5 widens a literal 0 in place when it multiplies a
+        # wider array, and this is the plugin's own parameter (scale=0 made it
+        # a per-lane array and broke Mitsuba's next call of the plugin)
+        s = type(self.scale)(self.scale) if dr.is_array_v(self.scale) else self.scale
         if self.tex.to_uv is None:
             return s * gu, s * gv, s * s * guu, s * s * gvv, s * s * guv
         J = self.tex.to_uv.matrix

@@ -44,6 +44,37 @@ def test_height_mode_matches_builtin_rgb_map_prb_and_large_scale():
     assert_same_image(a, b)
 
 
+def test_scale_zero_stays_a_parameter_across_calls_of_other_widths():
+    """Dr.Jit 1.5 widens a literal 0 in place when it multiplies a wider array:
+    scale=0 became a per-lane array of the first call's width, and a call of
+    another width (the next render, the raster's bump filter) failed.  Both
+    plugins at scale 0 against the built-in, at three widths in turn."""
+    ours = mi.load_dict(_pair("roughconductor", scale=0.0)[0])
+    ref = mi.load_dict(_pair("roughconductor", scale=0.0)[1])
+    tilt = mi.load_dict({"type": "relief_bumpmap", "mode": "tilt", "scale": 0.0,
+                         "tilt": bitmap(np.random.default_rng(9).random((8, 8, 3)).astype(np.float32)),
+                         "bsdf": NESTED["roughconductor"]})
+    plain = mi.load_dict(NESTED["roughconductor"])
+    rng = np.random.default_rng(8)
+    for n in (16, 37, 5):
+        si = local_si(n, wi=(0.3, -0.2, 1.0))
+        si.uv = mi.Point2f(*rng.random((2, n)).astype(np.float32))
+        wo = mi.Vector3f(*(rng.normal(size=(3, n)) * [[0.3], [0.3], [1.0]]).astype(np.float32))
+        wo = dr.normalize(mi.Vector3f(wo.x, wo.y, dr.abs(wo.z)))
+        a = np.array(ours.eval(mi.BSDFContext(), si, wo))
+        b = np.array(ref.eval(mi.BSDFContext(), si, wo))
+        assert np.abs(a - b).max() <= 1e-6 * max(np.abs(b).max(), 1e-3), n
+        assert dr.width(mi.traverse(ours)["scale"]) == 1
+        # tilt mode at scale 0 is the nested BSDF itself
+        c = np.array(tilt.eval(mi.BSDFContext(), si, wo))
+        d = np.array(plain.eval(mi.BSDFContext(), si, wo))
+        assert np.abs(c - d).max() <= 1e-6 * max(np.abs(d).max(), 1e-3), n
+        assert dr.width(mi.traverse(tilt)["scale"]) == 1
+    ref_img = render(_pair("roughconductor", scale=0.0)[1])
+    for _ in range(2):                  # renders of other widths after the evaluations
+        assert_same_image(render(_pair("roughconductor", scale=0.0)[0]), ref_img)
+
+
 def _wall_obj(path):
     # A quad in the x = 0 plane facing +x whose u runs along -z: the built-in
     # projects the world dp_du = (0, 0, -2) against the *local* normal (0, 0, 1)

@@ -263,3 +263,15 @@ def test_minified_bump_map_at_1spp_beats_16spp_against_direct(wrapper, seed):
     assert filtered <= 0.5 * plain16
     assert filtered <= 0.2 * plain1
     assert abs(mean - 1.0) < 0.15
+
+
+@pytest.mark.parametrize("wrapper", ["bumpmap", "relief_bumpmap"])
+def test_bump_map_of_scale_zero_is_the_unperturbed_wrapper(wrapper):
+    """scale = 0: the filter's slope moments times a literal 0 widened the
+    plugin's own scale parameter in place (Dr.Jit 1.5), and Mitsuba's next
+    call of the plugin failed ("size of output variable ... must be 1")."""
+    heights = np.random.default_rng(6).random((6, 6)).astype(np.float32)
+    for _ in range(2):                   # and again: the parameter is still a scalar
+        ours, ref = _filtered_and_plain_on_a_tile(_bumped(wrapper, heights, 1, _CONDUCTOR, 0.0), "rectangle")
+        assert ref.max() > 0.01        # the flat tile's highlight lies outside the view
+        np.testing.assert_allclose(ours, ref, rtol=1e-4, atol=1e-5 * ref.max())
