@@ -306,6 +306,22 @@ def _shape_to_world(shape) -> np.ndarray:
     return np.linalg.inv(_matrix(params["to_world"].inverse()))
 
 
+def _round_sphere(M: np.ndarray) -> np.ndarray:
+    """The transform Mitsuba's sphere traces for ``to_world`` = M: with a
+    non-uniform scale or shear it decomposes M = T Q S (polar decomposition,
+    S symmetric), warns, and draws the round sphere of radius S[0][0] about
+    T, oriented by Q; the ellipsoid M itself covered other pixels."""
+    A = M[:3, :3]
+    U, sig, Vt = np.linalg.svd(A)
+    Q, S = U @ Vt, Vt.T @ np.diag(sig) @ Vt          # A = Q S
+    if np.abs(S - S[0, 0] * np.eye(3)).max() <= 1e-6:   # Mitsuba's own tolerance
+        return M
+    out = np.eye(4)
+    out[:3, :3] = Q * S[0, 0]
+    out[:3, 3] = M[:3, 3]
+    return out
+
+
 def _attached_to_world(shape, instance_M):
     """The shape's own ``to_world`` (Dr.Jit, on the AD graph) when it carries
     gradients, so that the tessellation follows it; else None (opaque copy)."""
@@ -336,6 +352,8 @@ def _add_shape(b: _Builder, scene_index: int, shape, opts, instance_M=None, owne
     elif name in _QUADRICS:
         kind, arrays, segments, smooth = _QUADRICS[name]
         M = _shape_to_world(shape)
+        if kind == SPHERE:
+            M = _round_sphere(M)
         if instance_M is not None:
             M = instance_M @ M
         # a sphere's or disk's own to_world on the AD graph when it carries gradients

@@ -50,7 +50,8 @@ def _random_scene(rng):
     """(scene, {shape id: (kind, to_world)} of the analytic shapes)."""
     shapes, analytic = {}, {}
     for k in range(3):
-        kind = ["sphere", "sphere_xf", "disk", "cylinder", "cube", "rectangle", "mesh"][rng.integers(7)]
+        kind = ["sphere", "sphere_xf", "sphere_ns", "disk", "cylinder", "cube", "rectangle",
+                "mesh"][rng.integers(8)]
         a = 2 * np.pi * k / 3 + rng.uniform(-0.3, 0.3)
         c = [1.1 * np.cos(a), rng.uniform(-0.3, 0.3), 1.1 * np.sin(a)]
         rot = T().rotate(_unit(rng.normal(size=3)), float(rng.uniform(0, 360)))
@@ -65,6 +66,18 @@ def _random_scene(rng):
         m = T().translate(c) @ rot @ T().scale(scale)
         if kind == "mesh":
             shapes[sid] = _convex_mesh(rng, sid, m)
+            continue
+        if kind == "sphere_ns":
+            # a non-uniform scale: Mitsuba warns and traces the round sphere of
+            # radius S[0][0] of M = T Q S (polar decomposition), oriented by Q
+            shapes[sid] = {"type": "sphere", "to_world": m}
+            A = np.array(m.matrix, float).reshape(4, 4)
+            U, sig, Vt = np.linalg.svd(A[:3, :3])
+            round_m = np.eye(4)
+            round_m[:3, :3] = (U @ Vt) * (Vt.T @ np.diag(sig) @ Vt)[0, 0]
+            round_m[:3, 3] = A[:3, 3]
+            # (its uv is left out: Mitsuba's follows neither M nor T Q r)
+            analytic[sid] = ("sphere_ns", mi.ScalarTransform4f(round_m))
             continue
         shapes[sid] = {"type": kind.replace("_xf", ""), "to_world": m, "flip_normals": bool(rng.uniform() < 0.3)}
         if kind in ("sphere_xf", "disk", "cylinder"):
@@ -117,6 +130,7 @@ def _exact_depth(sc, kind, to_world):
             p = ol + t[:, None] * dl
             t = np.where((t > 0) & ((p[:, :2] ** 2).sum(1) <= 1), t, np.inf)
         else:
+            kind = "sphere" if kind == "sphere_ns" else kind
             w = np.array([1.0, 1.0, 1.0 if kind == "sphere" else 0.0])
             A, B, C = (dl * dl * w).sum(1), (ol * dl * w).sum(1), (ol * ol * w).sum(1) - 1
             disc = B * B - A * C
