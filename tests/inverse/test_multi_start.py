@@ -113,7 +113,9 @@ def test_cli_starts_equal_the_api(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "kept the start" in printed
     got = read_exr(os.path.join(out, "texture.exr"))
-    scene = mi.load_file(xml)
+    # loaded as the CLI loads it (relief.scene_args: Mitsuba's shape merging off;
+    # merged, another scene: seed 8731 fitted another texture)
+    scene = mi.load_file(xml, optimize=False)
     r = inverse.fit_bump_starts(scene, targets, key, starts=("current", "search", read_exr(start_file)),
                                 iterations=6, sensors=[0, 1])
     assert np.allclose(got, r.value, rtol=0, atol=1e-5), seed
