@@ -513,7 +513,7 @@ def load(scene, *, sensor=0, sphere_segments: int = DEFAULT_SPHERE_SEGMENTS,
         part_two_sided=mi.Bool([_two_sided(p.shape) for p in b.parts]), part_has_uv=mi.Bool(b.has_uv),
         lights=lights, environment=scene.environment(), parts=b.parts,
         has_surface_emitters=any(p.shape.emitter() is not None for p in b.parts),
-        import_options={"sensor": sensor, "sphere_segments": int(sphere_segments),
+        import_options={"sensor": sensor, "sensor_object": sens, "sphere_segments": int(sphere_segments),
                         "disk_segments": int(disk_segments), "light_samples": int(light_samples)})
     for k, At in b.attached.items():    # the analytic refinement follows the attached transform
         dr.scatter(data.part_to_world, mi.Matrix4f(At.matrix), mi.UInt32(k))

@@ -197,9 +197,18 @@ def _check_import_options(data, given):
     for name, value in given.items():
         if value is None or name not in loaded or _same_option(value, loaded[name]):
             continue
-        raise ReliefError(f"raster: {name}={value!r}: this SceneData was imported with {name}="
-                          f"{loaded[name]!r}; pass import options to raster.load(scene, {name}=...) "
+        if name == "sensor" and isinstance(value, mi.Sensor) and value is loaded.get("sensor_object"):
+            continue        # the sensor object the index chose
+        raise ReliefError(f"raster: {name}={_shown(value)}: this SceneData was imported with {name}="
+                          f"{_shown(loaded[name])}; pass import options to raster.load(scene, {name}=...) "
                           "or render the mi.Scene itself")
+
+
+def _shown(v) -> str:
+    """One line: a sensor by its class and id (its repr spans many lines)."""
+    if isinstance(v, mi.Sensor):
+        return f"<{v.class_name()} {v.id()!r}>"
+    return repr(v)
 
 
 def _same_option(a, b) -> bool:

@@ -238,3 +238,10 @@ def test_import_options_given_for_a_scene_data_are_its_own_or_refused():
                       _frame(lambda s: raster.render(s, shadows="map"), own))
     with pytest.raises(ReliefError, match=r"raster: light_samples=4: this SceneData"):
         mr.render(raster.load(sc), "floor", light_samples=4)
+    # the sensor object an index chose is that import's sensor too
+    data = raster.load(sc, sensor=1)
+    assert _equal(_frame(lambda s: raster.render(s, sensor=sc.sensors()[1]), data),
+                  _frame(lambda s: raster.render(s), data))
+    with pytest.raises(ReliefError, match=r"^raster: sensor=<\w+ '[^']*'>: this SceneData was imported with "
+                                          r"sensor=1; pass import options[^\n]*$"):
+        raster.render(data, sensor=sc.sensors()[0])
