@@ -59,6 +59,25 @@ def _shape_refusal(shape) -> str | None:
     return f"the rasterizer draws meshes, spheres, disks, cylinders and instances, not {cls}"
 
 
+def _thin_dielectric(bsdf) -> bool:
+    """A thindielectric, also inside twosided / normal-map / bump-map wrappers."""
+    for _ in range(4):
+        if bsdf is None:
+            return False
+        if bsdf.class_name() == "ThinDielectric":
+            return True
+        found = {}
+
+        class Collect(mi.TraversalCallback):
+            def put(self, n, value, *rest):
+                if isinstance(value, mi.BSDF) and n in ("nested_bsdf", "brdf_0"):
+                    found.setdefault("bsdf", value)
+
+        bsdf.traverse(Collect())
+        bsdf = found.get("bsdf")
+    return False
+
+
 def check(scene, sensor, strict: bool = False):
     """Raise :class:`ReliefError` for what cannot be drawn; warn once per scene
     (or raise with ``strict``) for what is dropped.  Returns the dropped list."""
@@ -74,6 +93,10 @@ def check(scene, sensor, strict: bool = False):
                     "nested instances are not supported" if child.class_name() == "Instance" else None)
                 if why:
                     refused.append(f"{where} child {name(child, 'shape', j)}: {why}")
+        if _thin_dielectric(shape.bsdf()):
+            dropped.append(f"{where}: its thindielectric is drawn as a smooth dielectric solid of the "
+                           "same eta (the environment refracted through it; no thin-sheet transmission, "
+                           "nothing behind it seen)")
         for side in ("interior", "exterior"):
             m = getattr(shape, f"{side}_medium")()
             if m is not None:

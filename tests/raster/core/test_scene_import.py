@@ -168,3 +168,31 @@ def test_detail_only_bsdf_shading_draws_is_named_in_the_other_modes():
             assert "'ball' (Sphere): its normal map (SRGBReflectanceSpectrum" in texts[0]
     with pytest.raises(ReliefError, match=r"bump map .*\(strict=True\)"):
         raster.render(sc, shading="lambert", strict=True)
+
+
+def test_thin_dielectrics_are_named_as_drawn_like_solid_glass():
+    """A thindielectric (a sheet: light passes straight through) was drawn as a
+    refracting solid without a word (a probe: 0.88 of Mitsuba's path tracer);
+    it is named once per scene, also inside a wrapper; smooth glass is not."""
+    import warnings
+    import pytest
+    import mitsuba as mi
+    from mitsuba_plugins import ReliefError
+    from raster.core.support import RasterWarning
+    from _rayref import sensor
+    flat = {"type": "bitmap", "raw": True, "bitmap": mi.Bitmap(np.tile(np.float32([0.5, 0.5, 1.0]), (2, 2, 1)))}
+    for bsdf, expect in (({"type": "thindielectric"}, 1),
+                         ({"type": "normalmap", "normalmap": flat, "bsdf": {"type": "thindielectric"}}, 1),
+                         ({"type": "dielectric"}, 0)):
+        sc = mi.load_dict({"type": "scene", "sensor": sensor(res=(8, 8)), "env": {"type": "constant"},
+                           "pane": {"type": "sphere", "center": [0, 0, -3], "bsdf": bsdf}})
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            raster.render(sc)
+            raster.render(sc)
+        texts = [str(x.message) for x in w if issubclass(x.category, RasterWarning)]
+        assert len(texts) == expect, (bsdf["type"], texts)
+        if expect:
+            assert "'pane' (Sphere): its thindielectric is drawn as a smooth dielectric solid" in texts[0]
+            with pytest.raises(ReliefError, match=r"thindielectric .*\(strict=True\)"):
+                raster.render(sc, strict=True)
