@@ -108,16 +108,19 @@ def _grid_size(emitter):
     return w + (w % 2), h
 
 
-def radiance_grid(emitter, width: int, height: int):
+def radiance_grid(emitter, width: int, height: int, with_attached: bool = False):
     """(Le (H, W, C) float64, directions (H, W, 3), solid angles (H, W)): the
     emitter's radiance at the texel centres of a latitude-longitude grid, by its
-    own ``eval`` (to_world and filtering included)."""
+    own ``eval`` (to_world and filtering included); ``with_attached``: also
+    the radiance as a flat Dr.Jit array on the AD graph (None without
+    derivatives), which :func:`attached_irradiance_table` differentiates."""
     d = grid_directions(width, height).reshape(-1, 3)
     n = len(d)
     si = dr.zeros(mi.SurfaceInteraction3f, n)
     si.wi = mi.Vector3f(*[mi.Float(-d[:, j].astype(np.float32)) for j in range(3)])
     si.t = dr.inf
     Le = emitter.eval(si, True)
+    attached = _attached_grid(Le, n)
     Le = np.array(dr.detach(Le), dtype=np.float64).reshape(len(Le), -1)
     Le = np.broadcast_to(Le, (Le.shape[0], n)).T     # a constant emitter evaluates to one value
     if not np.all(np.isfinite(Le)) or (Le < 0).any():
@@ -125,7 +128,22 @@ def radiance_grid(emitter, width: int, height: int):
                           "negative or not finite somewhere; cannot light the scene with it")
     theta = (np.arange(height) + 0.5) * math.pi / height
     domega = np.repeat((np.sin(theta) * (math.pi / height) * (2 * math.pi / width))[:, None], width, 1)
-    return Le.reshape(height, width, -1), d.reshape(height, width, 3), domega
+    grid = (Le.reshape(height, width, -1), d.reshape(height, width, 3), domega)
+    return grid + (attached,) if with_attached else grid
+
+
+def _attached_grid(Le, n):
+    """The grid's radiance as one flat Dr.Jit array (texel-major, channels
+    last) when it carries derivatives of the emitter's parameters, else None."""
+    channels = [Le[c] for c in range(len(Le))] if dr.size_v(Le) > 1 or dr.is_array_v(Le[0]) else [Le]
+    if not any(dr.grad_enabled(c) for c in channels):
+        return None
+    C = len(channels)
+    flat = dr.zeros(mi.Float, n * C)
+    index = dr.arange(mi.UInt32, n)
+    for c, v in enumerate(channels):
+        dr.scatter(flat, v + dr.zeros(mi.Float, n), index * C + c)    # a constant emitter: one value
+    return flat
 
 
 def _luminance(Le):
@@ -188,11 +206,19 @@ def median_cut(Le, dirs, domega, count: int):
     return np.array(out_d), np.array(out_p)
 
 
+def _coarsening(shape) -> int:
+    """How many 2x2 merges :func:`irradiance_table` makes of an (H, W) grid."""
+    H, W = shape
+    k = 0
+    while W > TABLE_SOURCE[0] and H > TABLE_SOURCE[1] and H % 2 == 0 and W % 2 == 0:
+        H, W, k = H // 2, W // 2, k + 1
+    return k
+
+
 def irradiance_table(Le, dirs, domega) -> np.ndarray:
     """(TABLE[1], TABLE[0], C) irradiance E(n) = Σ_t Le_t max(n·ω_t, 0) dω_t at the
     normals of a vertex-row latitude-longitude grid (:func:`grid_directions`)."""
-    while Le.shape[1] > TABLE_SOURCE[0] and Le.shape[0] > TABLE_SOURCE[1] and Le.shape[0] % 2 == 0 \
-            and Le.shape[1] % 2 == 0:
+    for _ in range(_coarsening(domega.shape)):
         Le, dirs, domega = _coarsen(Le, dirs, domega)
     W, H = TABLE
     normals = grid_directions(W, H, vertex_rows=True).reshape(-1, 3)
@@ -206,6 +232,54 @@ def irradiance_table(Le, dirs, domega) -> np.ndarray:
         np.maximum(cosb, 0.0, out=cosb)
         E += cosb @ Lw[i:i + step]
     return E.reshape(H, W, -1)
+
+
+def irradiance_table_adjoint(gE, dirs, domega) -> np.ndarray:
+    """(H, W, C) derivative of Σ gE · E with respect to the grid's radiance Le:
+    E is linear in Le (E = cos · blocksum(Le dω)), so it is dω times the
+    block sums' transpose (each block's value spread over its texels) of
+    cos^T gE."""
+    k = _coarsening(domega.shape)
+    D, w = dirs, domega
+    for _ in range(k):
+        _, D, w = _coarsen(np.zeros(w.shape + (1,)), D, w)
+    W, H = TABLE
+    normals = grid_directions(W, H, vertex_rows=True).reshape(-1, 3).astype(np.float64)
+    D = D.reshape(-1, 3)
+    g = gE.reshape(len(normals), -1).astype(np.float64)
+    gLw = np.zeros((len(D), g.shape[1]))
+    step = 1024
+    for i in range(0, len(D), step):
+        gLw[i:i + step] = np.maximum(D[i:i + step] @ normals.T, 0.0) @ g
+    h, wd = w.shape
+    gLw = gLw.reshape(h, wd, -1)
+    if k:
+        gLw = np.repeat(np.repeat(gLw, 1 << k, 0), 1 << k, 1)
+    return gLw * domega[..., None]
+
+
+class _IrradianceTable(dr.CustomOp):
+    """The irradiance table as a function of the grid's radiance on the AD
+    graph (its numpy sums forward and their transpose backward)."""
+
+    def eval(self, Le, grid):
+        self.grid = grid            # (Le, dirs, domega) of the numpy grid
+        _, dirs, domega = grid
+        E = irradiance_table(grid[0], dirs, domega)
+        return mi.Float(np.ascontiguousarray(E.ravel(), dtype=np.float32))
+
+    def forward(self):
+        _, dirs, domega = self.grid
+        g = np.array(self.grad_in("Le"), np.float64).reshape(self.grid[0].shape)
+        self.set_grad_out(mi.Float(np.ascontiguousarray(irradiance_table(g, dirs, domega).ravel(), np.float32)))
+
+    def backward(self):
+        _, dirs, domega = self.grid
+        g = irradiance_table_adjoint(np.array(self.grad_out(), np.float64), dirs, domega)
+        self.set_grad_in("Le", mi.Float(np.ascontiguousarray(g.ravel(), np.float32)))
+
+    def name(self):
+        return "irradiance_table"
 
 
 def _coarsen(Le, dirs, domega):
@@ -242,17 +316,32 @@ def prepare(emitter, count: int) -> EnvironmentLight:
     variant and ``count`` are the same."""
     key = (mi.variant(), id(emitter), int(count), _emitter_key(emitter))
     hit = _CACHE.get(key[:3])
-    if hit is not None and hit[0] == key:
+    if hit is not None and hit[0] == key and not _has_gradients(emitter):
         return hit[1]
-    Le, dirs, domega = radiance_grid(emitter, *_grid_size(emitter))
+    Le, dirs, domega, attached = radiance_grid(emitter, *_grid_size(emitter), with_attached=True)
     d, p = median_cut(Le, dirs, domega, int(count))
-    E = irradiance_table(Le, dirs, domega)
     C = Le.shape[-1]
+    if attached is not None:
+        # the unshadowed diffuse light follows the emitter's parameters (scale,
+        # data, radiance); the median-cut powers of the shadowed part do not
+        table = dr.custom(_IrradianceTable, attached, (Le, dirs, domega))
+        return EnvironmentLight(directions=d, power=p, table=table, channels=C)
+    E = irradiance_table(Le, dirs, domega)
     table = mi.Float(np.ascontiguousarray(E.ravel(), dtype=np.float32))
     dr.make_opaque(table)
     env = EnvironmentLight(directions=d, power=p, table=table, channels=C)
     _CACHE[key[:3]] = (key, env, emitter)     # the emitter pinned: its id is not reused
     return env
+
+
+def _has_gradients(emitter) -> bool:
+    params = mi.traverse(emitter)
+    for k in params.keys():
+        v = params[k]
+        v = v.matrix if hasattr(v, "matrix") else v
+        if (dr.is_array_v(v) or dr.is_tensor_v(v)) and dr.grad_enabled(v):
+            return True
+    return False
 
 
 def is_diffuse(bsdf) -> bool:

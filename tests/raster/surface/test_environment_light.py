@@ -93,3 +93,71 @@ def test_median_cut_directions_carry_equal_power():
     L2, d2, w2 = envlight.radiance_grid(const, 256, 128)
     E = envlight.irradiance_table(L2, d2, w2)
     assert np.abs(E / (np.pi * 0.7) - 1).max() < 2e-3
+
+
+def _env_of(kind, rng):
+    img = (0.2 + rng.random((8, 16, 3)) * 2).astype(np.float32)
+    if kind == "constant":
+        return {"type": "constant", "radiance": {"type": "rgb", "value": rng.uniform(0.5, 2, 3).tolist()}}
+    if kind == "relief_cubemap":
+        from mitsuba_plugins import envmap_convert as ec
+        return {"type": kind, "bitmap": mi.Bitmap(ec.faces_to_cross(ec.latlong_to_cube(img, 4))), "scale": 0.7}
+    axis = rng.normal(size=3)
+    return {"type": kind, "bitmap": mi.Bitmap(img), "scale": 0.7,
+            "to_world": T().rotate((axis / np.linalg.norm(axis)).tolist(), float(rng.uniform(0, 360)))}
+
+
+@pytest.mark.parametrize("kind", ["envmap", "relief_envmap", "relief_cubemap", "constant"])
+@pytest.mark.parametrize("shading", ["lambert", "bsdf"])
+def test_diffuse_light_of_an_environment_follows_its_parameters(kind, shading):
+    """A diffuse ball lit by the environment alone: the image is linear in the
+    emitter's scale (d sum / d scale = sum / scale exactly) and in its texels
+    (a central difference along a random direction is exact up to rounding).
+    The irradiance table was numpy, cut off the AD graph: on the ball both
+    derivatives were 0 (background pixels had them)."""
+    import drjit as dr
+    import mitsuba_plugins
+    rng = np.random.default_rng(len(kind) * 7 + len(shading))
+    sc = scene({"ball": {"type": "sphere", "radius": 0.8, "bsdf": diffuse((0.6, 0.5, 0.4))}, "env": _env_of(kind, rng)},
+               sensor(origin=(0.0, 0.5, 4.0), target=(0, 0, 0), res=(21, 17)))
+    mitsuba_plugins.attach_scene(sc)
+    params = mi.traverse(sc)
+    ball = (np.asarray(raster.render(sc).depth) < 1e30).reshape(17, 21)
+    weight = mi.Float(np.repeat(ball.ravel(), 3).astype(np.float32))     # the ball's pixels only
+    loss = lambda: dr.sum(raster.render(sc, shading=shading, light_samples=16).color.array * weight)  # noqa: E731
+    key = "env.radiance.value" if kind == "constant" else "env.scale"
+    v0 = type(params[key])(params[key])
+    x = type(v0)(v0)
+    dr.enable_grad(x)
+    params[key] = x
+    params.update()
+    value = loss()
+    dr.backward(value)
+    g = np.array(dr.grad(x)).ravel()
+    if kind == "constant":        # per channel: that channel's sum over its radiance
+        img = np.asarray(raster.render(sc, shading=shading, light_samples=16).color)[ball]
+        exact = img.sum(0) / np.array(v0).ravel()
+    else:
+        exact = np.array([float(value[0]) / float(v0[0])])
+    np.testing.assert_allclose(g, exact, rtol=1e-4)
+    params[key] = v0
+    params.update()
+    if "env.data" in params:
+        d0 = type(params["env.data"])(params["env.data"])
+        t = mi.Float(d0.array)
+        dr.enable_grad(t)
+        params["env.data"] = mi.TensorXf(t, d0.shape)
+        params.update()
+        dr.backward(loss())
+        dv = rng.normal(size=dr.width(t)).astype(np.float32)
+        g = float(np.dot(np.array(dr.grad(t)), dv))
+        vals = []
+        for s in (1, -1):
+            params["env.data"] = mi.TensorXf(mi.Float(np.array(d0.array) + s * 1e-2 * dv), d0.shape)
+            params.update()
+            vals.append(float(loss()[0]))
+        params["env.data"] = d0
+        params.update()
+        fd = (vals[0] - vals[1]) / 2e-2
+        assert abs(fd) > 1e-3
+        assert abs(g - fd) <= 2e-3 * abs(fd), (g, fd)
