@@ -23,7 +23,8 @@ class Frame:
     ``depth``       (H, W) distance from the eye along the pixel's ray, inf where
                     nothing is hit (Mitsuba's ``si.t`` is measured from the near
                     plane: ours = si.t + near / cos(angle to the optical axis);
-                    orthographic sensors: camera z = si.t + near)
+                    orthographic sensors: si.t + near times the length of
+                    to_world's z axis, the world distance from the film plane)
     ``normal``      (H, W, 3) world-space shading normal (0 on background)
     ``uv``          (H, W, 2) texture coordinates (0 on background)
     ``shape_index`` (H, W) int32 index into ``scene.shapes()``, -1 on background

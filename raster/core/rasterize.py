@@ -527,9 +527,11 @@ def resolve(zbuf: mi.UInt64):
     return valid, dr.select(valid, tri, NO_TRIANGLE), dr.select(valid, z, dr.inf)
 
 
-def depth_of(zbuf: mi.UInt64, samples) -> mi.Float:
+def depth_of(zbuf: mi.UInt64, samples, active=True) -> mi.Float:
     """Camera-space z stored in ``zbuf`` at ``samples`` (inf where empty): for
-    depth-tested passes over fragment streams (stencil, shadow volumes)."""
-    key = dr.gather(mi.UInt64, zbuf, samples)
+    depth-tested passes over fragment streams (stencil, shadow volumes).
+    ``active``: the lanes that are fragments (a chunk's unused tail lanes point
+    past the buffer's end)."""
+    key = dr.gather(mi.UInt64, zbuf, samples, active)
     z = dr.reinterpret_array(mi.Float, mi.UInt32(key >> 32))
     return dr.select(key != mi.UInt64(EMPTY), z, dr.inf)

@@ -153,8 +153,8 @@ def _passing_count(frags, vol, zbuf, size, N, front, back):
     count = dr.zeros(mi.UInt32, size * N)
     d_front, d_back = mi.UInt32(front & 0xFFFFFFFF), mi.UInt32(back & 0xFFFFFFFF)
     for f, ok in rasterize.stream_parts(frags):
-        passing = ok & (f.depth < rasterize.depth_of(zbuf, f.sample))
-        slot = f.sample if N == 1 else f.sample + dr.gather(mi.UInt32, vol.light, f.tri) * size
+        passing = ok & (f.depth < rasterize.depth_of(zbuf, f.sample, ok))
+        slot = f.sample if N == 1 else f.sample + dr.gather(mi.UInt32, vol.light, f.tri, ok) * size
         dr.scatter_reduce(dr.ReduceOp.Add, count, dr.select(f.front, d_front, d_back), slot, passing,
                           mode=rasterize.BUFFER_REDUCE)
     return count
