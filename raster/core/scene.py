@@ -308,16 +308,17 @@ def _shape_to_world(shape) -> np.ndarray:
 
 def _round_sphere(M: np.ndarray) -> np.ndarray:
     """The transform Mitsuba's sphere traces for ``to_world`` = M: with a
-    non-uniform scale or shear it decomposes M = T Q S (polar decomposition,
-    S symmetric), warns, and draws the round sphere of radius S[0][0] about
-    T, oriented by Q; the ellipsoid M itself covered other pixels."""
+    non-uniform scale or shear (M = T Q S, polar decomposition, S not a
+    multiple of the identity) it warns and intersects the round sphere about
+    T of radius |M (1, 0, 0)| (sphere.cpp's update()); drawn here oriented by
+    Q.  The ellipsoid M itself covered other pixels."""
     A = M[:3, :3]
     U, sig, Vt = np.linalg.svd(A)
     Q, S = U @ Vt, Vt.T @ np.diag(sig) @ Vt          # A = Q S
     if np.abs(S - S[0, 0] * np.eye(3)).max() <= 1e-6:   # Mitsuba's own tolerance
         return M
     out = np.eye(4)
-    out[:3, :3] = Q * S[0, 0]
+    out[:3, :3] = Q * np.linalg.norm(A[:, 0])
     out[:3, 3] = M[:3, 3]
     return out
 

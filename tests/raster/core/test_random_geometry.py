@@ -68,13 +68,12 @@ def _random_scene(rng):
             shapes[sid] = _convex_mesh(rng, sid, m)
             continue
         if kind == "sphere_ns":
-            # a non-uniform scale: Mitsuba warns and traces the round sphere of
-            # radius S[0][0] of M = T Q S (polar decomposition), oriented by Q
+            # a non-uniform scale: Mitsuba warns and traces the round sphere
+            # about M's translation of radius |M (1, 0, 0)| (sphere.cpp)
             shapes[sid] = {"type": "sphere", "to_world": m}
             A = np.array(m.matrix, float).reshape(4, 4)
-            U, sig, Vt = np.linalg.svd(A[:3, :3])
             round_m = np.eye(4)
-            round_m[:3, :3] = (U @ Vt) * (Vt.T @ np.diag(sig) @ Vt)[0, 0]
+            round_m[:3, :3] *= np.linalg.norm(A[:3, 0])
             round_m[:3, 3] = A[:3, 3]
             # (its uv is left out: Mitsuba's follows neither M nor T Q r)
             analytic[sid] = ("sphere_ns", mi.ScalarTransform4f(round_m))
