@@ -193,6 +193,12 @@ class SceneSphere:
     def refresh(self, emitter) -> bool:
         """Called while Mitsuba traces the emitter: the attached sphere, else
         the scene found on the Python call stack; never an earlier lookup's."""
+        if dr.flag(dr.JitFlag.FreezingScope):
+            # the sphere is a Python-side lookup at trace time: a frozen replay
+            # kept the recording's values (wrong images from the third call on,
+            # measured 0.7 of a peak of 6.3; the built-in envmap replays right)
+            raise ReliefError(f"{self.plugin}: cannot be traced inside dr.freeze (the scene's bounding "
+                              "sphere is looked up while tracing); render it without dr.freeze")
         if self.attached:
             return True
         self.known = False

@@ -199,3 +199,47 @@ def test_bad_input_is_a_clear_error(tmp_path):
     p["data"] = mi.TensorXf(np.zeros((4, 10, 2), np.float32))
     with pytest.raises(ReliefError, match=r"relief_envmap: parameter 'data'.*\(H, W \+ 2, 3\)"):
         p.update()
+
+
+_FROZEN_CHILD = r"""
+import sys
+import numpy as np, drjit as dr, mitsuba as mi
+mi.set_variant("llvm_ad_rgb")
+import mitsuba_plugins
+from mitsuba_plugins import ReliefError
+mitsuba_plugins.register()
+kind = sys.argv[1]
+img = np.random.default_rng(3).random((8, 16, 3)).astype(np.float32) + 0.1
+if kind == "relief_cubemap":
+    from mitsuba_plugins import envmap_convert as ec
+    img = ec.faces_to_cross(ec.latlong_to_cube(img, 4))
+d = mi.cornell_box()
+d["sensor"]["film"]["width"] = d["sensor"]["film"]["height"] = 8
+d["emitter"] = {"type": kind, "bitmap": mi.Bitmap(img)}
+scene = mi.load_dict(d)
+try:
+    dr.freeze(lambda s: mi.render(s, spp=1))(scene)
+    print("no error")
+except RuntimeError as e:
+    chain, err = [], e
+    while err is not None and len(chain) < 10:
+        chain.append(err)
+        err = err.__cause__ or err.__context__
+    print("refused" if any(isinstance(x, ReliefError) and f"{kind}: cannot be traced inside dr.freeze" in str(x)
+                           for x in chain) else "other error")
+print("unfrozen finite", bool(np.isfinite(np.array(mi.render(scene, spp=1))).all()))
+"""
+
+
+@pytest.mark.parametrize("kind", ["relief_envmap", "relief_cubemap"])
+def test_refused_inside_dr_freeze(kind):
+    """The scene's bounding sphere is a Python lookup at trace time: a frozen
+    replay kept the recording's values (from the third call on 0.7 off at a
+    peak of 6.3, where the built-in envmap replays right). Refused by name
+    (in a process of its own: Dr.Jit keeps a failed recording's error)."""
+    import os
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-c", _FROZEN_CHILD, kind], capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    assert "refused" in p.stdout and "unfrozen finite True" in p.stdout, (p.stdout, p.stderr[-1500:])
