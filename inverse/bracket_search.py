@@ -167,4 +167,9 @@ def scan_and_refine(ev: Evaluations, lo: float, hi: float, n_scan: int, xtol: fl
         return x, "converged", f"scan of {n_scan} points, then Brent to a bracket of {xtol:g}"
     except BudgetSpent:
         x = ev.best(fine, *window)[0]
+        if min(abs(x - lo), abs(x - hi)) < xtol:
+            # the scan's grid spends most of a small budget: the bound test comes
+            # first (a truth beyond the range ended on it, reported as 'budget')
+            return x, "stalled", (f"minimum on the bound of the range [{lo:g}, {hi:g}]: widen it "
+                                  f"(budget of {ev.budget} renders spent)")
         return x, "budget", f"budget of {ev.budget} renders spent before the bracket reached {xtol:g}"

@@ -81,3 +81,19 @@ def test_a_point_next_to_another_makes_no_false_bracket():
         x, status, msg = scan_and_refine(ev, 1.0, 2.5, 9, 1e-3, fine=lambda v: v[0], coarse=lambda v: v[1])
         assert abs(x - xmin) <= 5e-3, (phase, x, status, msg)
         assert len(ev.order) <= 20
+
+
+def test_a_minimum_beyond_the_range_is_stalled_on_its_bound_even_when_the_budget_runs_out():
+    """The scan and its fine grid take most of 20 evaluations: a truth beyond
+    the range ended on the bound as 'budget' (fit_ior: true eta 2.7 against
+    bounds 1.0-2.5, 0.2 off), never telling the user to widen the range."""
+    rng = np.random.default_rng(int(np.random.SeedSequence().entropy % 10_000))
+    for _ in range(10):
+        beyond = float(rng.choice([rng.uniform(0.6, 0.95), rng.uniform(2.6, 3.2)]))
+        def f(x, t=beyond):                  # both levels fall towards the truth beyond the range
+            return [1.0 + (x - t) ** 2, (x - t) ** 2]
+        for budget in (12, 20, 60):
+            ev = Evaluations(f, budget=budget)
+            x, status, msg = scan_and_refine(ev, 1.0, 2.5, 9, 1e-3, fine=lambda v: v[0], coarse=lambda v: v[1])
+            assert min(abs(x - 1.0), abs(x - 2.5)) < 1e-3, (beyond, budget, x)
+            assert status == "stalled" and "widen it" in msg, (beyond, budget, status, msg)
