@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import time
 
 import numpy as np
@@ -100,7 +101,9 @@ def _validate_numbers(spp, seed, max_steps, rtol, atol, xtol, patience, lr, max_
     if max_steps is not None:
         _integer("max_steps", max_steps, 1)
     _integer("patience", patience, 0)
-    _integer("max_depth", max_depth, 1)
+    if max_depth is not None and not (is_integer(max_depth) and (max_depth >= 1 or max_depth == -1)):
+        raise ReliefError(f"fit_ior: max_depth: expected an integer >= 1, -1 (unlimited, as Mitsuba's "
+                          f"path) or None (the scene's integrator's), got {max_depth!r}")
     for name, v in (("rtol", rtol), ("atol", atol)):
         _positive(name, v, strict=False)
     if xtol is not None:
@@ -124,6 +127,8 @@ def _integrator(scene, integrator, max_depth, method):
             raise ReliefError(f"fit_ior: integrator: expected a Mitsuba integrator (mi.load_dict"
                               f"({{'type': 'path'}})), got {integrator!r}")
         return integrator
+    if max_depth is None:
+        max_depth = scene_max_depth(scene)
     if method == "scan":
         # derivative-free: Mitsuba's own path tracer (measured: compiles in a
         # third of relief_specular's time and renders in 0.4x)
@@ -131,12 +136,32 @@ def _integrator(scene, integrator, max_depth, method):
     own = scene.integrator()
     if own is not None and type(own).__name__ == "ReliefSpecular":
         return own
+    if max_depth == -1:
+        raise ReliefError(f"fit_ior: max_depth: method {method!r} renders with relief_specular, which "
+                          "needs a finite depth (>= 1); give one, or use method='scan'")
     return mi.load_dict({"type": "relief_specular", "max_depth": int(max_depth)})
+
+
+DEFAULT_MAX_DEPTH = 6
+
+
+def scene_max_depth(scene) -> int:
+    """The path depth of the scene's own integrator (-1, unlimited, as
+    ``path`` and ``volpath`` default to), DEFAULT_MAX_DEPTH for a scene
+    without one or an integrator without a depth: a
+    target rendered as the scene says is met at its own depth (a sphere
+    behind a pane at unlimited depth, fitted at 6, ended 0.16 off)."""
+    own = scene.integrator()
+    m = None if own is None else re.search(r"max_depth\s*=\s*(-?\d+)", str(own))
+    if not m:
+        return DEFAULT_MAX_DEPTH
+    depth = int(m.group(1))
+    return -1 if depth < 0 or depth >= 2 ** 31 else depth     # volpath prints -1 as a UInt32
 
 
 def fit_ior(scene, target, param, *, init, method="scan", spp=0, seed=0, max_steps=None,
             rtol=1e-3, atol=1e-8, xtol=None, patience=3, lr=0.02, bounds=(1.0, 2.5), scan=9,
-            pyramid=1, integrator=None, max_depth=6, checkpoint=None, checkpoint_every=0,
+            pyramid=1, integrator=None, max_depth=None, checkpoint=None, checkpoint_every=0,
             resume=False, progress=False, on_step=None) -> FitResult:
     """Fit the eta at ``param`` so that the render matches ``target``.
 
@@ -164,7 +189,9 @@ def fit_ior(scene, target, param, *, init, method="scan", spp=0, seed=0, max_ste
                           moved the minimum behind lettering by up to 5e-3); the coarse levels
                           (3-12 pixels) always choose the basin first
     ``integrator``        to render with (default: ``path`` for ``scan``, ``relief_specular`` for
-                          the others, with ``max_depth``, default 6)
+                          the others, with ``max_depth``: default the scene's own integrator's
+                          depth (-1, unlimited, as ``path`` defaults to; ``scan`` only), 6 where
+                          it has none)
     ``checkpoint``        a .npz path, written every ``checkpoint_every`` steps and at the end
     ``resume``            continue from it (the same fit, checked by a fingerprint) to the same
                           result as an uninterrupted run

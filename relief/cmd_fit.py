@@ -144,7 +144,9 @@ def add_ior_parser(kinds):
     p.add_argument("--xtol", type=float, default=None,
                    help="scan: final bracket width (default 1e-3); lm/bfgs: stall tolerance (default 1e-4)")
     p.add_argument("--lr", type=float, default=0.02, help="Adam's learning rate (default 0.02)")
-    p.add_argument("--max-depth", type=int, default=6, help="path depth of the renders (default 6)")
+    p.add_argument("--max-depth", type=int, default=None,
+                   help="path depth of the renders (-1: unlimited; default: the scene's integrator's, "
+                        "6 without one)")
     p.set_defaults(func=run_ior)
 
 
@@ -154,7 +156,8 @@ def _check_ior_numbers(args):
     for dest in ("init", "xtol", "lr"):
         number(args, dest, 0, strict=True)
     bounds(args)
-    integer(args, "max_depth", 1)
+    if args.max_depth != -1:          # -1: unlimited, as Mitsuba's path
+        integer(args, "max_depth", 1)
 
 
 def loss_at_value(result, target):

@@ -163,7 +163,7 @@ def _bad(target):
         (dict(spp=-1), "spp: expected an integer >= 0, got -1"),
         (dict(spp=2.5), "spp: expected an integer >= 0, got 2.5"),
         (dict(seed=-1), r"seed: expected an integer in \[0, 4294967295\], got -1"),
-        (dict(max_depth=0), "max_depth: expected an integer >= 1, got 0"),
+        (dict(max_depth=0), r"max_depth: expected an integer >= 1, -1 \(unlimited, as Mitsuba.s path\) or None"),
         (dict(patience=-1), "patience: expected an integer >= 0"),
         (dict(rtol=-1e-3), "rtol: expected a finite number >= 0"),
     ]
@@ -188,3 +188,35 @@ def test_scan_range_grows_only_for_a_start_outside_it():
     assert _validate_scan((1.0, 2.5), 9, 1, 2.4)[0] == (1.0, 2.5)
     assert _validate_scan((1.0, 2.5), 9, 1, 3.0)[0] == (1.0, 3.0 + 1.5 / 8)
     assert _validate_scan((1.0, 2.5), 9, 1, 0.9)[0] == (0.9 - 1.5 / 8, 2.5)
+
+
+def test_the_default_depth_is_the_scenes_integrators():
+    from inverse.fit_ior import DEFAULT_MAX_DEPTH, scene_max_depth
+    cases = [({}, DEFAULT_MAX_DEPTH), ({"integrator": {"type": "path", "max_depth": 4}}, 4),
+             ({"integrator": {"type": "path"}}, -1), ({"integrator": {"type": "volpath", "max_depth": 9}}, 9),
+             ({"integrator": {"type": "volpath"}}, -1), ({"integrator": {"type": "direct"}}, DEFAULT_MAX_DEPTH)]
+    for extra, depth in cases:
+        assert scene_max_depth(mi.load_dict({"type": "scene", **extra})) == depth, extra
+
+
+def test_a_sphere_behind_a_pane_is_fitted_at_the_scenes_own_depth(tmp_path):
+    """Secondary refraction: a glass sphere seen through a water pane, both
+    scenes with Mitsuba's ``path`` at its default depth (unlimited). The scan
+    rendered at depth 6 whatever the scene said: 0.11-0.16 off (a probe, true
+    eta 1.87 and 1.99); at the scene's depth 2.8e-3 and 3.0e-3."""
+    seed = int(np.random.SeedSequence().entropy % 10_000)
+    rng = np.random.default_rng(seed)
+    truth, init = float(rng.uniform(1.7, 2.0)), float(rng.uniform(1.1, 2.2))
+    pane = {"type": "cube", "to_world": mi.ScalarTransform4f().translate([0, 0, 1.8]).scale([5, 5, 0.1]),
+            "bsdf": {"type": "dielectric", "int_ior": 1.33, "ext_ior": 1.0}}
+
+    def build(eta, builtin, spp=64):
+        d = glass.generated(seed, eta=eta, builtin=builtin, res=96, spp=spp, backdrop="envmap", shape="sphere",
+                            folder=str(tmp_path))
+        return dict(d, pane=pane, integrator={"type": "path"})
+    target = np.array(mi.render(mi.load_dict(build(truth, True, spp=512)), seed=seed + 1))
+    r = inverse.fit_ior(mi.load_dict(build(init, False), optimize=False), target, ETA_KEY, init=init)
+    # the failure was 0.1 off; this set-up's own noise: a probe measured a median of
+    # 2.2e-3 over 9 seeds, one at 7.4e-3
+    assert abs(r.value - truth) <= 1e-2, (seed, truth, init, r.value, r.status)
+    assert r.renders <= 20
