@@ -129,6 +129,8 @@ def _integrator(scene, integrator, max_depth, method):
         return integrator
     if max_depth is None:
         max_depth = scene_max_depth(scene)
+        if max_depth == -1 and method != "scan":
+            max_depth = DEFAULT_MAX_DEPTH      # relief_specular needs a finite depth
     if method == "scan":
         # derivative-free: Mitsuba's own path tracer (measured: compiles in a
         # third of relief_specular's time and renders in 0.4x)
@@ -136,9 +138,6 @@ def _integrator(scene, integrator, max_depth, method):
     own = scene.integrator()
     if own is not None and type(own).__name__ == "ReliefSpecular":
         return own
-    if max_depth == -1:
-        raise ReliefError(f"fit_ior: max_depth: method {method!r} renders with relief_specular, which "
-                          "needs a finite depth (>= 1); give one, or use method='scan'")
     return mi.load_dict({"type": "relief_specular", "max_depth": int(max_depth)})
 
 
@@ -205,6 +204,9 @@ def fit_ior(scene, target, param, *, init, method="scan", spp=0, seed=0, max_ste
     _validate_numbers(spp, seed, max_steps, rtol, atol, xtol, patience, lr, max_depth)
     spp = int(spp or 0)
     target, init = _validate(scene, target, param, init, method, checkpoint_every, checkpoint, resume)
+    if max_depth == -1 and method != "scan" and integrator is None:
+        raise ReliefError(f"fit_ior: max_depth: method {method!r} renders with relief_specular, which "
+                          "needs a finite depth (>= 1); give one, or use method='scan'")
     bounds, scan, pyramid = _validate_scan(bounds, scan, pyramid, init)
     from .jax_bridge import DrJitRenderer
 

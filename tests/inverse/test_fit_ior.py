@@ -164,6 +164,7 @@ def _bad(target):
         (dict(spp=2.5), "spp: expected an integer >= 0, got 2.5"),
         (dict(seed=-1), r"seed: expected an integer in \[0, 4294967295\], got -1"),
         (dict(max_depth=0), r"max_depth: expected an integer >= 1, -1 \(unlimited, as Mitsuba.s path\) or None"),
+        (dict(max_depth=-1), r"max_depth: method 'lm' renders with relief_specular, which needs a finite depth"),
         (dict(patience=-1), "patience: expected an integer >= 0"),
         (dict(rtol=-1e-3), "rtol: expected a finite number >= 0"),
     ]
