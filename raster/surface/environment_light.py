@@ -297,26 +297,30 @@ _CACHE: dict = {}
 
 
 def _emitter_key(emitter):
+    """(the parameters' values, whether any carries derivatives)."""
     params = mi.traverse(emitter)
-    key = []
+    key, grad = [], False
     for k in params.keys():
         v = params[k]
         if hasattr(v, "matrix"):
+            grad |= dr.grad_enabled(v.matrix)
             key.append((k, np.asarray(v.matrix, np.float64).tobytes()))
         elif dr.is_array_v(v) or dr.is_tensor_v(v):
+            grad |= dr.grad_enabled(v)
             key.append((k, np.asarray(dr.detach(v)).tobytes()))
         else:
             key.append((k, repr(v)))
-    return tuple(key)
+    return tuple(key), grad
 
 
 def prepare(emitter, count: int) -> EnvironmentLight:
     """The :class:`EnvironmentLight` of an infinite ``emitter`` with ``count``
     median-cut directions; kept while the emitter's parameter values, the
     variant and ``count`` are the same."""
-    key = (mi.variant(), id(emitter), int(count), _emitter_key(emitter))
+    values, grad = _emitter_key(emitter)
+    key = (mi.variant(), id(emitter), int(count), values)
     hit = _CACHE.get(key[:3])
-    if hit is not None and hit[0] == key and not _has_gradients(emitter):
+    if hit is not None and hit[0] == key and not grad:
         return hit[1]
     Le, dirs, domega, attached = radiance_grid(emitter, *_grid_size(emitter), with_attached=True)
     d, p = median_cut(Le, dirs, domega, int(count))
@@ -333,15 +337,6 @@ def prepare(emitter, count: int) -> EnvironmentLight:
     _CACHE[key[:3]] = (key, env, emitter)     # the emitter pinned: its id is not reused
     return env
 
-
-def _has_gradients(emitter) -> bool:
-    params = mi.traverse(emitter)
-    for k in params.keys():
-        v = params[k]
-        v = v.matrix if hasattr(v, "matrix") else v
-        if (dr.is_array_v(v) or dr.is_tensor_v(v)) and dr.grad_enabled(v):
-            return True
-    return False
 
 
 def is_diffuse(bsdf) -> bool:
