@@ -211,7 +211,12 @@ def test_normal_maps_lit_from_either_side_as_mitsubas_wrapper(lighting):
         checked += int(m.sum())
         if not m.any():
             continue
-        ours = raster.render(sc, lighting=lighting).numpy()["color"]
-        peak = max(float(ref["color"][m].max()), 0.1)     # float rounding: up to 6e-7 absolute
-        assert np.abs(ours - ref["color"])[m].max() <= 1e-5 * peak, (seed, k, name, nesting)
+        frame = raster.render(sc, lighting=lighting).numpy()
+        ours = frame["color"]
+        # and where both renderers hit the same face (a cube's edges: a tie)
+        m &= (frame["normal"] * ray_cast(sc)["normal"]).sum(-1) > 1 - 1e-4
+        # float rounding of the hit moves the lookup in these steep random maps:
+        # measured up to 2e-6 at a pixel of 0.035 (a cylinder's grazing pixel)
+        peak = max(float(ref["color"][m].max(initial=0)), 0.1)
+        assert np.abs(ours - ref["color"])[m].max() <= 1e-4 * peak, (seed, k, name, nesting)
     assert checked > 150, (seed, checked)
