@@ -493,6 +493,12 @@ def _checked_minimum(run, x):
     def loss(v):
         img = run.renderer.primal([v])
         return float(np.mean((img.astype(np.float64) - run.target) ** 2))
+    start = float(run.history[0]["value"]) if run.history else x
+    if abs(x - start) < _PROBE / 10:
+        # behind a checkerboard the loss can also be locally lowest at the start
+        # (seed 2640: BFGS stayed at 1.3001, truth 1.804, and passed the probe)
+        return "stalled", (f"optimistix stopped at {x:.5f}, {abs(x - start):.1e} from its start: the "
+                           "derivative may see nothing here (try method='scan')")
     here = loss(x)
     for v in (x - _PROBE, x + _PROBE):
         if loss(v) < here:
