@@ -119,6 +119,7 @@ def test_emitters_the_shading_cannot_handle_are_refused():
     lights a sharp block), a sunsky without its sun (0.23x Mitsuba's light),
     a directional area emitter as a diffuse one: all refused, by id and type;
     relief's own emitters pass."""
+    import gc
     import pytest
     import mitsuba as mi
     from mitsuba_plugins import ReliefError
@@ -134,6 +135,11 @@ def test_emitters_the_shading_cannot_handle_are_refused():
     msg = str(e.value)
     assert "emitter 'projector' (Projector)" in msg and "emitter 'sky' (SunskyEmitter)" in msg
     assert "(DirectionalArea" in msg
+    # Free them now: while a sunsky or directionalarea (no eval_direction) is alive,
+    # a symbolic call over emitter pointers in this process (relief_specular's
+    # forward mode, later in the same test worker) traces it and fails.
+    del sc, e
+    gc.collect()
     for ok in ({"type": "relief_envmap", "bitmap": ones((4, 8, 3))}, {"type": "constant"},
                {"type": "spot"}, {"type": "directional"}):
         raster.render(mi.load_dict({**base, "light": ok}))
