@@ -135,7 +135,7 @@ def radiance_grid(emitter, width: int, height: int, with_attached: bool = False)
 def _attached_grid(Le, n):
     """The grid's radiance as one flat Dr.Jit array (texel-major, channels
     last) when it carries derivatives of the emitter's parameters, else None."""
-    channels = [Le[c] for c in range(len(Le))] if dr.size_v(Le) > 1 or dr.is_array_v(Le[0]) else [Le]
+    channels = [Le[c] for c in range(dr.size_v(Le))]
     if not any(dr.grad_enabled(c) for c in channels):
         return None
     C = len(channels)

@@ -330,10 +330,15 @@ def mapped_normals(gb, data, frame):
     means one surface in both renderers.  (The lecture's per-vertex frame with
     B = sign (N x T), :mod:`raster.surface.tangent`, flips t wherever uv is
     left-handed: Mitsuba's sphere, some cube faces.)"""
-    if not any(p.material is not None and p.material.normal_map is not None for p in data.parts):
+    if not _has_normal_maps(data):
         return frame.n
     c = mapped_tangent_normals(gb, data)
     return frame.s * c.x + frame.t * c.y + frame.n * c.z
+
+
+def _has_normal_maps(data) -> bool:
+    """Whether a part's BSDF wraps a bitmap normal map the raster reads itself."""
+    return any(p.material is not None and p.material.normal_map is not None for p in data.parts)
 
 
 def mapped_lambert_frame(n_map, n_geo, v, L, front, two_sided, outer):
@@ -394,8 +399,7 @@ def shade(gb, data, mode: str = "lambert", *, phong: Phong | None = None, xtoon:
         n_sh = mapped_normals(gb, data, si.sh_frame)
     n_view = dr.select(toward_viewer, n_sh, -n_sh)
     lit_side = valid & (toward_viewer | two_sided)
-    mapped = mode == "lambert" and any(p.material is not None and p.material.normal_map is not None
-                                       for p in data.parts)
+    mapped = mode == "lambert" and _has_normal_maps(data)
     if mapped:
         v_eye = -gb.d if space is None else space(-gb.d)
         n_geo = si.sh_frame.n if space is None else mi.Vector3f(0.0, 0.0, 1.0)
