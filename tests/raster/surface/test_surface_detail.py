@@ -182,7 +182,9 @@ def test_normal_maps_lit_from_either_side_as_mitsubas_wrapper(lighting):
     shapes = [("rectangle", T()), ("disk", T()), ("sphere", T().scale(0.8)), ("cube", T().scale(0.6)),
               ("cylinder", T().translate([0, 0, -0.5]))]
     checked = 0
-    for k in range(6):
+    for k in range(16):               # six scenes, more while few pixels were checked
+        if k >= 6 and checked > 150:
+            break
         name, base = shapes[k % len(shapes)]
         inner = {"type": "diffuse", "reflectance": {"type": "rgb", "value": rng.uniform(0.3, 0.9, 3).tolist()}}
         nesting = ["one-sided", "outer", "inner"][int(rng.integers(3))]
