@@ -306,6 +306,14 @@ def _shape_to_world(shape) -> np.ndarray:
     return np.linalg.inv(_matrix(params["to_world"].inverse()))
 
 
+def _forward_to_world(shape) -> np.ndarray:
+    """The shape's ``to_world`` matrix itself (not the inverse of its stored
+    inverse: with rotate() given a non-unit axis the two differ, and a sphere
+    drawn from the inverse had radius 0.786 where Mitsuba traced 0.815)."""
+    _shape_to_world(shape)                     # the same check that it has one
+    return _matrix(mi.traverse(shape)["to_world"])
+
+
 def _round_sphere(M: np.ndarray) -> np.ndarray:
     """The transform Mitsuba's sphere traces for ``to_world`` = M: with a
     non-uniform scale or shear (M = T Q S, polar decomposition, S not a
@@ -352,9 +360,9 @@ def _add_shape(b: _Builder, scene_index: int, shape, opts, instance_M=None, owne
         b.add(scene_index, shape, MESH, p, n, uv, f, n is not None, flip, M)
     elif name in _QUADRICS:
         kind, arrays, segments, smooth = _QUADRICS[name]
-        M = _shape_to_world(shape)
-        if kind == SPHERE:
-            M = _round_sphere(M)
+        # sphere.cpp traces the centre and radius of the forward matrix; the other
+        # quadrics intersect through the stored inverse
+        M = _round_sphere(_forward_to_world(shape)) if kind == SPHERE else _shape_to_world(shape)
         if instance_M is not None:
             M = instance_M @ M
         # a sphere's or disk's own to_world on the AD graph when it carries gradients

@@ -50,8 +50,8 @@ def _random_scene(rng):
     """(scene, {shape id: (kind, to_world)} of the analytic shapes)."""
     shapes, analytic = {}, {}
     for k in range(3):
-        kind = ["sphere", "sphere_xf", "sphere_ns", "disk", "cylinder", "cube", "rectangle",
-                "mesh"][rng.integers(8)]
+        kind = ["sphere", "sphere_xf", "sphere_ns", "sphere_axis", "disk", "cylinder", "cube", "rectangle",
+                "mesh"][rng.integers(9)]
         a = 2 * np.pi * k / 3 + rng.uniform(-0.3, 0.3)
         c = [1.1 * np.cos(a), rng.uniform(-0.3, 0.3), 1.1 * np.sin(a)]
         rot = T().rotate(_unit(rng.normal(size=3)), float(rng.uniform(0, 360)))
@@ -67,7 +67,13 @@ def _random_scene(rng):
         if kind == "mesh":
             shapes[sid] = _convex_mesh(rng, sid, m)
             continue
-        if kind == "sphere_ns":
+        if kind == "sphere_axis":
+            # rotate() about a non-unit axis: its matrix is no rotation and its
+            # stored inverse is not the matrix's inverse; sphere.cpp takes the
+            # centre and radius of the matrix itself
+            axis = rng.normal(size=3) * rng.uniform(0.5, 2.0)
+            m = T().translate(c) @ T().rotate(axis.tolist(), float(rng.uniform(20, 160))) @ T().scale(r)
+        if kind in ("sphere_ns", "sphere_axis"):
             # a non-uniform scale: Mitsuba warns and traces the round sphere
             # about M's translation of radius |M (1, 0, 0)| (sphere.cpp)
             shapes[sid] = {"type": "sphere", "to_world": m}
