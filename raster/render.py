@@ -136,6 +136,10 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=None, cull=N
                           f"raster.reflection.dynamic_cubemap.cubemaps gives it, got {cubemaps!r}")
     if shading not in _shading.MODES:
         raise ReliefError(f"raster: shading: expected one of {', '.join(_shading.MODES)}, got {shading!r}")
+    _check_settings(phong=phong, xtoon=xtoon, shadow_map=shadow_map, moment_map=moment_map)
+    if visibility is not None and not callable(visibility):
+        raise ReliefError("raster: visibility: expected None or a function "
+                          f"visibility(light, k, si, ds) -> mi.Float, got {visibility!r}")
     if texture_filter not in _shading.TEXTURE_FILTERS:
         raise ReliefError(f"raster: texture_filter: expected one of {', '.join(_shading.TEXTURE_FILTERS)}, "
                           f"got {texture_filter!r}")
@@ -159,6 +163,20 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=None, cull=N
         color = c if color is None else color + c
         dr.eval(color)
     return frame.replace(color=color * (1.0 / len(views)))
+
+
+def _check_settings(**given):
+    """Each settings argument is None or an instance of its own class (an int
+    or dict reached the passes as an AttributeError)."""
+    from .shadows import moment_shadow_map as _moments
+    from .shadows import shadow_map as _map
+    classes = {"phong": _shading.Phong, "xtoon": _shading.XToon, "shadow_map": _map.Settings,
+               "moment_map": _moments.Settings}
+    for name, value in given.items():
+        cls = classes[name]
+        if value is not None and not isinstance(value, cls):
+            raise ReliefError(f"raster: {name}: expected None or a {cls.__module__}.{cls.__qualname__}, "
+                              f"got {value!r}")
 
 
 def _frame(data, *, spp, shading, cull, phong, xtoon, visibility, texture_filter, priority, transparency,

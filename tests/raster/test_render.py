@@ -200,7 +200,14 @@ def test_bad_arguments():
     for kw, msg in (({"spp": 3}, "square"), ({"spp": 0}, "square"), ({"spp": True}, "square"),
                     ({"spp": 4.0}, "square"), ({"shading": "gouraud"}, "shading"),
                     ({"cull": "sideways"}, "cull"), ({"light_samples": 0}, "light_samples"),
-                    ({"sphere_segments": 2}, "sphere_segments"), ({"sensor": 3}, "sensor")):
+                    ({"sphere_segments": 2}, "sphere_segments"), ({"sensor": 3}, "sensor"),
+                    # settings objects of the wrong type reached the passes as AttributeErrors
+                    ({"shadows": "map", "shadow_map": 5}, "shadow_map: expected None or a raster.shadows"),
+                    ({"shadows": "map", "shadow_map": {"resolution": 512}}, "shadow_map"),
+                    ({"shadows": "map", "moment_map": 3}, "moment_map: expected"),
+                    ({"shading": "phong", "phong": 1}, "phong: expected"),
+                    ({"shading": "xtoon", "xtoon": "warm"}, "xtoon: expected"),
+                    ({"visibility": 1}, "visibility: expected None or a function")):
         with pytest.raises(ReliefError, match=msg):
             raster.render(sc, **kw)
     with pytest.raises(ReliefError, match="mi.Scene"):
