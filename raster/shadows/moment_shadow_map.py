@@ -243,7 +243,49 @@ def _texel_depths(data, view: _View, target: Target, tri, valid, z_empty):
     # its gradient (the silhouettes' edge blending still moves them)
     grazing = dr.abs(dr.detach(den)) < GRAZING_COS * dr.detach(dr.norm(n) * dr.norm(D))
     z = dr.select(grazing, dr.detach(z), z)
-    return dr.select(ok, view.depth(z), z_empty)
+    return dr.select(ok, view.depth(z), z_empty), ok
+
+
+EMPTY_FILL_TEXELS = 3   # reach of the prefilter (3 x 3) plus the bilinear lookup and the edge blend
+
+
+def _fill_empty(z, ok, res, reach=EMPTY_FILL_TEXELS):
+    """Texels where the light sees nothing take the depth of the drawn
+    surface next to them carried on linearly (from two texels in line; the
+    farthest such continuation, else the farthest neighbour), ``reach``
+    texels deep, without gradient. With a far 'empty' depth left there, a
+    receiver whose prefilter footprint reached past an outline (the cube's
+    shadow running off a floor's edge) mixed that depth into its moments:
+    the bound jumped to 1 there and its derivative grew with the depth's
+    square (measured: +0.13 of a sun rotation's derivative of the image mean
+    where Mitsuba's whole shadow part was -0.034). A constant fill is not
+    enough: a floor sloping away from the light then shadowed its own edge.
+    Nothing receives light in an empty texel, so its value only matters
+    through such footprints."""
+    s = dr.arange(mi.UInt32, res * res)
+    iy = mi.Int32(s // res)
+    ix = mi.Int32(s) - iy * res
+    filled, zd = mi.Bool(ok), dr.detach(z)
+
+    def at(dx, dy):
+        j = mi.UInt32(dr.clip(iy + dy, 0, res - 1) * res + dr.clip(ix + dx, 0, res - 1))
+        inside = (ix + dx >= 0) & (ix + dx < res) & (iy + dy >= 0) & (iy + dy < res)
+        return dr.gather(mi.Bool, filled, j) & inside, dr.gather(mi.Float, zd, j)
+
+    for _ in range(int(reach)):
+        line, near = dr.full(mi.Float, -dr.inf, res * res), dr.full(mi.Float, -dr.inf, res * res)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                if dx == 0 and dy == 0:
+                    continue
+                ok1, z1 = at(dx, dy)
+                ok2, z2 = at(2 * dx, 2 * dy)
+                near = dr.select(ok1, dr.maximum(near, z1), near)
+                line = dr.select(ok1 & ok2, dr.maximum(line, 2.0 * z1 - z2), line)
+        grow = ~filled & (near > -dr.inf)
+        fill = dr.select(line > -dr.inf, line, near)
+        zd, filled = dr.select(grow, fill, zd), filled | grow
+    return dr.select(ok, z, zd)
 
 
 def _box(values, res, width):
@@ -283,7 +325,8 @@ def moments(data, view: _View, settings: Settings, exclude_parts=()):
     eye = view.camera.origin
     z_empty = dr.opaque(mi.Float, 4.0 * float(np.linalg.norm(hi - lo)) + 2.0 * float(
         np.linalg.norm(0.5 * (lo + hi) - eye)) + 1.0)
-    z = _texel_depths(data, view, target, tri, valid, z_empty)
+    z, drawn = _texel_depths(data, view, target, tri, valid, z_empty)
+    z = _fill_empty(z, drawn, res)
     m1, m2 = z, z * z
     if settings.edge_blend:
         # moments move continuously with the silhouettes seen from the light

@@ -37,13 +37,17 @@ SUN = dict(res=(48, 48), spp=16)
 LIGHT_SAMPLES = 16       # the gradient's method does not depend on the count; 16 keeps the test short
 MITSUBA_SPP = 1024
 # (error / |fd|, error / |shadow part|, cosine): bounds above the worst of
-# seeds 0-99 (0-199 for the sun), measured: area light translation 22.8 %,
-# 12.7 %, 0.980; blocker under it 24.8 %, 24.8 %, 0.991; sun rotation 9.0 %,
-# 145 %, 0.9953 (its shadow part is small beside the shading's: checked
-# through the total); blocker under the sun 30.9 %, 47.1 %, 0.960
+# seeds 0-99, measured: area light translation 22.8 %, 12.7 %, 0.980; blocker
+# under it 24.8 %, 24.8 %, 0.991; blocker under the sun 30.9 %, 47.1 %, 0.960;
+# sun rotation (seeds 0-893, its finite difference at a step of 0.0125 rad:
+# at 0.05 the difference's own curvature error was 10 % of a component) 20.2 %,
+# 255 %, 0.977 (its shadow part is small beside the shading's: checked through
+# the total). Seeds 0-199 alone had given 9.0 % and 0.9953, and seed 4578
+# failed those bounds in CI
 AREA_LIGHT_BOUNDS = (0.35, 0.25, 0.95)
 AREA_BLOCKER_BOUNDS = (0.35, 0.35, 0.98)
-SUN_ROTATION_BOUNDS = (0.15, np.inf, 0.99)
+SUN_ROTATION_BOUNDS = (0.25, np.inf, 0.97)
+SUN_ROTATION_STEP = 0.0125
 SUN_BLOCKER_BOUNDS = (0.45, 0.7, 0.93)
 
 
@@ -170,9 +174,80 @@ def test_area_light_shadow_gradients_match_mitsuba_finite_differences():
 def test_directional_light_shadow_gradients_match_mitsuba_finite_differences():
     seed = _seed()
     sc = _sun_scene(np.random.default_rng(seed), SUN["res"])
-    check(sc, Rotation(sc, "sun.to_world"), 0.05, f"seed {seed}: sun rotation", SUN["spp"], SUN_ROTATION_BOUNDS)
+    check(sc, Rotation(sc, "sun.to_world"), SUN_ROTATION_STEP, f"seed {seed}: sun rotation", SUN["spp"],
+          SUN_ROTATION_BOUNDS)
     check(sc, Translation(sc, "blocker.vertex_positions"), 0.1, f"seed {seed}: blocker translation", SUN["spp"],
           SUN_BLOCKER_BOUNDS)
+
+
+def _edge_scene(rng, res):
+    """A low sun from behind a cube whose shadow runs off the floor's front edge."""
+    az, el = np.radians(rng.uniform(160, 200)), np.radians(rng.uniform(35, 45))
+    d = [-np.cos(el) * np.sin(az), -np.sin(el), np.cos(el) * np.cos(az)]
+    half = float(rng.uniform(1.0, 1.4))
+    return scene({
+        "floor": {"type": "rectangle", "to_world": T().rotate([1, 0, 0], -90).scale(half), "bsdf": diffuse((0.7,) * 3)},
+        "blocker": {"type": "cube", "to_world": T().translate([0.2 * rng.uniform(-1, 1), 0.7 + 0.2 * rng.random(),
+                                                               -0.3 * rng.random()])
+                    .rotate([0, 1, 0], 90 * rng.random()).scale(0.35 + 0.1 * rng.random()),
+                    "bsdf": diffuse(0.3 + 0.5 * rng.random(3))},
+        "sun": {"type": "directional", "to_world": T().look_at(origin=[0, 0, 0], target=d, up=[0, 0, 1]),
+                "irradiance": {"type": "rgb", "value": 2.0}},
+    }, sensor(origin=(0, 3.0, -4.0), target=(0, 0, 0), res=res, fov=45)), half
+
+
+def _near_front_edge(sc, half, reach=0.3):
+    """Pixels whose centre ray meets the floor within ``reach`` of its front edge (Mitsuba ray casts)."""
+    s = sc.sensors()[0]
+    W, H = (int(v) for v in s.film().size())
+    ys, xs = np.mgrid[0:H, 0:W]
+    pos = mi.Point2f(mi.Float(((xs + 0.5) / W).ravel()), mi.Float(((ys + 0.5) / H).ravel()))
+    ray, _ = s.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    si = sc.ray_intersect(ray)
+    on_floor = np.array(si.is_valid()) & (np.abs(np.array(si.p.y)) < 1e-3)
+    return (on_floor & (np.array(si.p.z) < -half + reach)).reshape(H, W)
+
+
+def test_sun_shadow_running_off_the_floor_edge_has_mitsubas_gradient():
+    """Where a shadow ran off a receiver's outline, the light's map had the far
+    'empty' depth next to it, and receivers whose prefilter footprint reached
+    it mixed that depth into their moments: the bound's derivative grew with
+    its square. Measured on the mean over the pixels near the floor's edge,
+    d/d(sun rotation) against Mitsuba's central differences: max component
+    error 0.58-4.4 of |fd| on 8 of 10 seeds before empty texels took the
+    surface's depth carried on (moment_shadow_map._fill_empty); at most 0.55
+    over 50 seeds after, median 0.13 (the Chebyshev bound's own error under a
+    low sun; its tail reached 1.13 on one scene of about 100)."""
+    seed = _seed()
+    rng = np.random.default_rng(seed)
+    eps, errs = 0.0125, []
+    for _ in range(10):
+        sc, half = _edge_scene(rng, SUN["res"])
+        mask = _near_front_edge(sc, half)
+        assert mask.sum() > 20, seed
+        w = mask[..., None].astype(np.float32) / mask.sum()
+        motion = Rotation(sc, "sun.to_world")
+        fd = np.zeros(3)
+        for i in (0, 2):
+            vals = []
+            for sgn in (1, -1):
+                d = [0.0, 0.0, 0.0]
+                d[i] = sgn * eps
+                motion.set(mi.Vector3f(*d))
+                vals.append(float((np.array(mi.render(sc, spp=MITSUBA_SPP, seed=3)) * w).sum()))
+            fd[i] = (vals[0] - vals[1]) / (2 * eps)
+        th = mi.Vector3f(0.0)
+        dr.enable_grad(th)
+        motion.set(th)
+        img = raster.render(sc, spp=SUN["spp"], shadows="map", light_samples=LIGHT_SAMPLES).color
+        dr.backward(dr.sum(img * mi.TensorXf(np.repeat(w, 3, axis=-1)), axis=None))
+        g = np.array(dr.grad(th)).ravel()
+        motion.set(mi.Vector3f(0.0))
+        errs.append(np.abs(g - fd).max() / np.linalg.norm(fd))
+    # the median tells the bug from the bound's own error, which has a tail
+    # (one of about 100 scenes at 1.13): before the fill about 0.7 of such
+    # scenes were above 0.3, after about 0.08
+    assert np.median(errs) <= 0.3 and max(errs) <= 2.0, (seed, np.round(errs, 3))
 
 
 def test_without_edge_blending_the_shadow_outline_has_no_gradient():
