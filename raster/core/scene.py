@@ -295,23 +295,26 @@ def _mesh_arrays(mesh, M: np.ndarray | None):
     return p, n, uv, (f[0], f[1], f[2])
 
 
-def _shape_to_world(shape) -> np.ndarray:
+def _to_world_param(shape):
     params = mi.traverse(shape)
     if "to_world" not in params:
         raise ReliefError(f"raster: {_describe(shape)} exposes no to_world")
-    # Analytic shapes intersect in object space through the transform's *stored*
+    return params["to_world"]
+
+
+def _shape_to_world(shape) -> np.ndarray:
+    # Disks, cylinders and instances intersect in object space through the *stored*
     # inverse (which differs from the true one when, e.g., rotate() was given a
     # non-unit axis); the shape Mitsuba traces is the image of the unit shape
     # under the inverse of that, so tessellate with it.
-    return np.linalg.inv(_matrix(params["to_world"].inverse()))
+    return np.linalg.inv(_matrix(_to_world_param(shape).inverse()))
 
 
 def _forward_to_world(shape) -> np.ndarray:
     """The shape's ``to_world`` matrix itself (not the inverse of its stored
     inverse: with rotate() given a non-unit axis the two differ, and a sphere
     drawn from the inverse had radius 0.786 where Mitsuba traced 0.815)."""
-    _shape_to_world(shape)                     # the same check that it has one
-    return _matrix(mi.traverse(shape)["to_world"])
+    return _matrix(_to_world_param(shape))
 
 
 def _round_sphere(M: np.ndarray) -> np.ndarray:
