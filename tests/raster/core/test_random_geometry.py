@@ -71,7 +71,10 @@ def _random_scene(rng):
             # rotate() about a non-unit axis: its matrix is no rotation and its
             # stored inverse is not the matrix's inverse; sphere.cpp takes the
             # centre and radius of the matrix itself
-            axis = rng.normal(size=3) * rng.uniform(0.5, 2.0)
+            # (|axis| near 1: the matrix scales by about |axis|^2, and a sphere of
+            # radius 3 around the eye put Mitsuba's own float32 hit 1.6e-6 off
+            # the exact one, where the raster's was 2.5e-7)
+            axis = np.array(_unit(rng.normal(size=3))) * rng.uniform(0.8, 1.25)
             m = T().translate(c) @ T().rotate(axis.tolist(), float(rng.uniform(20, 160))) @ T().scale(r)
         if kind in ("sphere_ns", "sphere_axis"):
             # a non-uniform scale: Mitsuba warns and traces the round sphere
