@@ -31,7 +31,9 @@ from .core.passes import gbuffer_pass, geometry_pass, part_offsets
 from .core.rasterize import Target
 from .reflection import dynamic_cubemap
 from .reflection import reflection_map as _reflection_map
+from .shadows import moment_shadow_map as _moments
 from .shadows import passes as _shadows
+from .shadows import shadow_map as _map
 from .surface import normal_filter as _normal_filter
 from .surface import shading as _shading
 from .transparency import composite as _transparency
@@ -168,8 +170,6 @@ def render(scene, *, spp: int = 1, shading: str = "lambert", sensor=None, cull=N
 def _check_settings(**given):
     """Each settings argument is None or an instance of its own class (an int
     or dict reached the passes as an AttributeError)."""
-    from .shadows import moment_shadow_map as _moments
-    from .shadows import shadow_map as _map
     classes = {"phong": _shading.Phong, "xtoon": _shading.XToon, "shadow_map": _map.Settings,
                "moment_map": _moments.Settings}
     for name, value in given.items():

@@ -246,6 +246,18 @@ def _texel_depths(data, view: _View, target: Target, tri, valid, z_empty):
     return dr.select(ok, view.depth(z), z_empty), ok
 
 
+def _texel_grid(res):
+    """(ix, iy) of every texel of a res x res map, row-major."""
+    s = dr.arange(mi.UInt32, res * res)
+    iy = mi.Int32(s // res)
+    return mi.Int32(s) - iy * res, iy
+
+
+def _clamped_index(ix, iy, res):
+    """Flat index of texel (ix, iy), clamped to the map's border."""
+    return mi.UInt32(dr.clip(iy, 0, res - 1) * res + dr.clip(ix, 0, res - 1))
+
+
 EMPTY_FILL_TEXELS = 3   # reach of the prefilter (3 x 3) plus the bilinear lookup and the edge blend
 
 
@@ -262,13 +274,11 @@ def _fill_empty(z, ok, res, reach=EMPTY_FILL_TEXELS):
     enough: a floor sloping away from the light then shadowed its own edge.
     Nothing receives light in an empty texel, so its value only matters
     through such footprints."""
-    s = dr.arange(mi.UInt32, res * res)
-    iy = mi.Int32(s // res)
-    ix = mi.Int32(s) - iy * res
+    ix, iy = _texel_grid(res)
     filled, zd = mi.Bool(ok), dr.detach(z)
 
     def at(dx, dy):
-        j = mi.UInt32(dr.clip(iy + dy, 0, res - 1) * res + dr.clip(ix + dx, 0, res - 1))
+        j = _clamped_index(ix + dx, iy + dy, res)
         inside = (ix + dx >= 0) & (ix + dx < res) & (iy + dy >= 0) & (iy + dy < res)
         return dr.gather(mi.Bool, filled, j) & inside, dr.gather(mi.Float, zd, j)
 
@@ -293,13 +303,11 @@ def _box(values, res, width):
     if width == 1:
         return values
     r = width // 2
-    s = dr.arange(mi.UInt32, res * res)
-    iy = mi.Int32(s // res)
-    ix = mi.Int32(s) - iy * res
+    ix, iy = _texel_grid(res)
     out = [dr.zeros(mi.Float, res * res) for _ in values]
     for dy in range(-r, r + 1):
         for dx in range(-r, r + 1):
-            j = mi.UInt32(dr.clip(iy + dy, 0, res - 1) * res + dr.clip(ix + dx, 0, res - 1))
+            j = _clamped_index(ix + dx, iy + dy, res)
             for k, v in enumerate(values):
                 out[k] += dr.gather(mi.Float, v, j)
     return [o * (1.0 / (width * width)) for o in out]
@@ -345,7 +353,7 @@ def _bilinear(values, res, X, Y, active):
     out = [dr.zeros(mi.Float, dr.width(X)) for _ in values]
     for dy, wy in ((0, 1.0 - fy), (1, fy)):
         for dx, wx in ((0, 1.0 - fx), (1, fx)):
-            j = mi.UInt32(dr.clip(iy + dy, 0, res - 1) * res + dr.clip(ix + dx, 0, res - 1))
+            j = _clamped_index(ix + dx, iy + dy, res)
             for k, v in enumerate(values):
                 out[k] += wx * wy * dr.gather(mi.Float, v, j, active)
     return out
